@@ -278,37 +278,56 @@ def input_memberships(fzi, fzf, j, eta_j, vals):
 
 
 @njit(cache=True)
-def active_rules(fzi, fzf, eta, starts, lens, vals, idx, w):
-    """Fill ``idx``/``w`` with the active rules of ψ(η); returns their count.
+def cell_memberships(fzi, fzf, eta, starts, lens, vals):
+    """Per-input factors of ψ(η): first active index, count and values of each input.
 
-    Built as a Kronecker product input by input.  ``starts``, ``lens`` (p,) and
-    ``vals`` (p, m_max) keep the per-input factors for :func:`psi_dot`.
+    ``starts``, ``lens`` (p,) and ``vals`` (p, m_max) are filled; the active rules of ψ(η)
+    are the Kronecker product of the ``vals[j, :lens[j]]`` (see :func:`kron_rows`).
     """
-    p = eta.shape[0]
+    for j in range(eta.shape[0]):
+        starts[j] = input_memberships(fzi, fzf, j, eta[j], vals[j])
+        lens[j] = 2 if fzi[j, 0] == PART_TRIANGULAR else fzi[j, 1]
+
+
+@njit(cache=True)
+def kron_rows(fzi, starts, lens, idx):
+    """Rule indices of the cell (Kronecker order, last input fastest); returns their count."""
     n = 1
     idx[0] = 0
+    for j in range(starts.shape[0]):
+        lj, stride = lens[j], fzi[j, 2]
+        if lj == 2:  # triangular: unrolled
+            for r in range(n - 1, -1, -1):
+                base = idx[r] + starts[j] * stride
+                idx[2 * r + 1] = base + stride
+                idx[2 * r] = base
+        else:
+            for r in range(n - 1, -1, -1):
+                base = idx[r] + starts[j] * stride
+                for c in range(lj - 1, -1, -1):
+                    idx[r * lj + c] = base + c * stride
+        n *= lj
+    return n
+
+
+@njit(cache=True)
+def kron_weights(lens, vals, w):
+    """ψ at the cell's rules (same order as :func:`kron_rows`): products of the factors."""
+    n = 1
     w[0] = 1.0
-    for j in range(p):
-        starts[j] = input_memberships(fzi, fzf, j, eta[j], vals[j])
-        lj = 2 if fzi[j, 0] == PART_TRIANGULAR else fzi[j, 1]
-        lens[j] = lj
-        stride = fzi[j, 2]
+    for j in range(lens.shape[0]):
+        lj = lens[j]
         if lj == 2:  # triangular: unrolled
             v0, v1 = vals[j, 0], vals[j, 1]
             for r in range(n - 1, -1, -1):
-                base_i = idx[r] + starts[j] * stride
-                base_w = w[r]
-                idx[2 * r + 1] = base_i + stride
-                w[2 * r + 1] = base_w * v1
-                idx[2 * r] = base_i
-                w[2 * r] = base_w * v0
+                base = w[r]
+                w[2 * r + 1] = base * v1
+                w[2 * r] = base * v0
         else:
             for r in range(n - 1, -1, -1):
-                base_i = idx[r] + starts[j] * stride
-                base_w = w[r]
+                base = w[r]
                 for c in range(lj - 1, -1, -1):
-                    idx[r * lj + c] = base_i + c * stride
-                    w[r * lj + c] = base_w * vals[j, c]
+                    w[r * lj + c] = base * vals[j, c]
         n *= lj
     return n
 

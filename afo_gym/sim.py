@@ -18,6 +18,12 @@ assembled from J at the active rules and from ψ_lᵀψ_q products of the earlie
 stages (cheap, since ψ is a Kronecker product).  This is the same Runge–Kutta
 step as the dense one, in exact arithmetic; tests check the two agree.
 
+The rules active at η̂ form a cell (2^p of them for triangular partitions).  Each
+element keeps J on its current cell in a contiguous block that persists between
+calls and is written back to J only when η̂ moves to another cell (or J is read):
+stage values sum ψ = w_a ⊗ w_b over the block in short independent chains, and a
+step's forcings are added to it in one pass.
+
 Timing conventions: the controller is sampled once per step (zero-order hold
 over dt); the road is tabulated on a grid of dt/2 so that RK4's stages read it
 exactly; measurement noise is held over a step.
@@ -33,7 +39,7 @@ from numba import njit, prange
 
 from afo_gym._checks import as_batch
 from afo_gym.control import BacksteppingGains, force_scalar
-from afo_gym.fuzzy import active_rules, psi_dot
+from afo_gym.fuzzy import cell_memberships, kron_rows, kron_weights, psi_dot
 from afo_gym.observer import ObserverConfig, chain_starts, kappa_scalar
 from afo_gym.plants import half_car, mass_spring_damper
 
@@ -88,7 +94,49 @@ def _rhs_many(plant, t, x, u, w, pp, out):
 
 
 @njit(cache=True)
-def _theta_stats(b0, b1, ci, cf, fzi, fzf, x, xh, J, aux, u, norm, fhat):
+def _cell_shape(fzi):
+    """Per-input active counts (2 for triangles, m_j otherwise), rules per cell, and the
+    split of the inputs for ψ = wa ⊗ wb: (lens, n, split, n_a)."""
+    p = fzi.shape[0]
+    lens = np.empty(p, np.int64)
+    split = p // 2
+    n, na = 1, 1
+    for j in range(p):
+        lens[j] = 2 if fzi[j, 0] == 1 else fzi[j, 1]
+        n *= lens[j]
+        if j < split:
+            na *= lens[j]
+    return lens, n, split, na
+
+
+@njit(cache=True)
+def _switch_cell(Jb, block, cell, new, fzi, lens, rows, store):
+    """Make ``block`` hold J at the cell ``new``, writing the loaded cell back first when
+    ``store`` (the block, not J, is current for the loaded cell's rules)."""
+    n = rows.shape[0]
+    if store and cell[0] >= 0:
+        kron_rows(fzi, cell, lens, rows)
+        _move_block(Jb, rows, n, block, True)
+    cell[:] = new
+    kron_rows(fzi, cell, lens, rows)
+    _move_block(Jb, rows, n, block, False)
+
+
+@njit(cache=True)
+def _flush_blocks(J, blocks, cells, fzi, invalidate):
+    """Write every loaded block back into J (and forget it, with ``invalidate``)."""
+    lens, n, _, _ = _cell_shape(fzi)
+    rows = np.empty(n, np.int64)
+    for bi in range(J.shape[0]):
+        if cells[bi, 0] >= 0:
+            kron_rows(fzi, cells[bi], lens, rows)
+            _move_block(J[bi], rows, n, blocks[bi], True)
+            if invalidate:
+                cells[bi, 0] = -1
+
+
+@njit(cache=True)
+def _theta_stats(b0, b1, ci, cf, fzi, fzf, x, xh, J, blocks, cells, aux, u, norm, fhat):
     """‖θ‖ (all subsystems) and θ_iᵀψ(η̂) at the current state of elements b0..b1-1."""
     adapt = ci[_CI_ADAPT] == 1
     nsub, nx = ci[_CI_NSUB], ci[_CI_NX]
@@ -97,34 +145,36 @@ def _theta_stats(b0, b1, ci, cf, fzi, fzf, x, xh, J, aux, u, norm, fhat):
     c2, sigma = cf[_CF_C2], cf[_CF_SIGMA]
     inv1 = 1.0 / (1.0 + c2 * sigma)
     p = eta_idx.shape[0]
-    nact = 1
-    for j in range(p):
-        nact *= 2 if fzi[j, 0] == 1 else fzi[j, 1]
+    plen, nact, split, na = _cell_shape(fzi)
     starts = np.zeros(p, np.int64)
     lens = np.zeros(p, np.int64)
     vals = np.zeros((p, fzi.shape[1] - 3))
-    idx = np.zeros(nact, np.int64)
-    wts = np.zeros(nact)
+    rows = np.zeros(nact, np.int64)
+    wa = np.zeros(na)
+    wb = np.zeros(nact // na)
+    g = np.zeros(J.shape[2])
     eta = np.empty(p)
     for bi in range(b0, b1):
         for j in range(p):
             k = eta_idx[j]
             eta[j] = xh[bi, k] if k < nx else u[bi, k - nx]
-        n = active_rules(fzi, fzf, eta, starts, lens, vals, idx, wts)
+        cell_memberships(fzi, fzf, eta, starts, lens, vals)
+        if _cell_moved(cells[bi], starts):
+            _switch_cell(J[bi], blocks[bi], cells[bi], starts, fzi, plen, rows, adapt)
+        kron_weights(lens[:split], vals[:split], wa)
+        kron_weights(lens[split:], vals[split:], wb)
+        _gather_block(blocks[bi], wa, wb, g)
         psq = psi_dot(starts, lens, vals, starts, lens, vals)
         s = aux[bi, _AUX_S]
         th2 = 0.0
         for i in range(nsub):
-            g = 0.0
-            for r in range(n):
-                g += J[bi, idx[r], i] * wts[r]
             if adapt:
                 e1 = xh[bi, offsets[i]] - x[bi, offsets[i]]
-                fhat[bi, i] = (s * g - c2 * e1 * psq) * inv1
-                th2 += (s * s * aux[bi, 2 + i] - 2.0 * c2 * e1 * s * g
+                fhat[bi, i] = (s * g[i] - c2 * e1 * psq) * inv1
+                th2 += (s * s * aux[bi, 2 + i] - 2.0 * c2 * e1 * s * g[i]
                         + (c2 * e1) ** 2 * psq) * inv1 * inv1
             else:
-                fhat[bi, i] = g
+                fhat[bi, i] = g[i]
                 th2 += aux[bi, 2 + i]
         norm[bi] = np.sqrt(max(th2, 0.0))
 
@@ -140,40 +190,89 @@ def _control(ctrl, t, xfb, u_ext, cp, u):
 
 
 @njit(cache=True)
-def _gather_lanes(Jb, idx, w, n, out):
-    """out[i] = Σ_r Jb[idx[r], i] w[r] for every lane i, four lanes at a time (SIMD-friendly)."""
-    for g in range(0, Jb.shape[1], 4):
-        a0 = a1 = a2 = a3 = 0.0
-        for r in range(n):
-            row = Jb[idx[r]]
-            wr = w[r]
-            a0 += row[g] * wr
-            a1 += row[g + 1] * wr
-            a2 += row[g + 2] * wr
-            a3 += row[g + 3] * wr
-        out[g], out[g + 1], out[g + 2], out[g + 3] = a0, a1, a2, a3
+def _cell_moved(cell, starts):
+    """Whether the active cell ``starts`` differs from the loaded one ``cell``."""
+    for j in range(cell.shape[0]):
+        if cell[j] != starts[j]:
+            return True
+    return False
 
 
 @njit(cache=True)
-def _scatter_lanes(Jb, idx, n, wts, coef, m0, m1, jsq):
-    """Jb[idx[r], i] += Σ_{m0 ≤ m < m1} coef[m, i] wts[m, r]; jsq[i] += the change of ‖J_i‖²."""
-    for g in range(0, Jb.shape[1], 4):
-        q0 = q1 = q2 = q3 = 0.0
+def _move_block(Jb, rows, n, block, store):
+    """Copy the cell's rows of J into the contiguous ``block`` (or back, with ``store``)."""
+    lanes = block.shape[1]
+    if store:
         for r in range(n):
-            v0 = v1 = v2 = v3 = 0.0
+            jr = rows[r]
+            for g in range(lanes):
+                Jb[jr, g] = block[r, g]
+    else:
+        for r in range(n):
+            jr = rows[r]
+            for g in range(lanes):
+                block[r, g] = Jb[jr, g]
+
+
+@njit(cache=True)
+def _gather_block(block, wa, wb, out):
+    """out[i] = Σ_r block[r, i] ψ_r for every lane i, with ψ = wa ⊗ wb on the cell.
+
+    Summed as Σ_a wa[a] Σ_b block[a nb + b, i] wb[b]: short independent chains (fast).
+    """
+    nb = wb.shape[0]
+    for g in range(0, block.shape[1], 4):  # four lanes at a time (SIMD-friendly)
+        s0 = s1 = s2 = s3 = 0.0
+        for a in range(wa.shape[0]):
+            base = a * nb
+            t0 = t1 = t2 = t3 = 0.0
+            for b in range(nb):
+                wr = wb[b]
+                t0 += block[base + b, g] * wr
+                t1 += block[base + b, g + 1] * wr
+                t2 += block[base + b, g + 2] * wr
+                t3 += block[base + b, g + 3] * wr
+            w = wa[a]
+            s0 += t0 * w
+            s1 += t1 * w
+            s2 += t2 * w
+            s3 += t3 * w
+        out[g], out[g + 1], out[g + 2], out[g + 3] = s0, s1, s2, s3
+
+
+@njit(cache=True)
+def _add_block(block, wa, wb, coef, m0, m1, ca, jsq):
+    """block[r, i] += Σ_{m0 ≤ m < m1} coef[m, i] ψ_m,r with ψ_m = wa[m] ⊗ wb[m];
+    jsq[i] += the change of ‖J_i‖² (``ca`` is scratch of coef's shape)."""
+    nb = wb.shape[1]
+    for g in range(0, block.shape[1], 4):
+        q0 = q1 = q2 = q3 = 0.0
+        for a in range(wa.shape[1]):
             for m in range(m0, m1):
-                wm = wts[m, r]
-                v0 += coef[m, g] * wm
-                v1 += coef[m, g + 1] * wm
-                v2 += coef[m, g + 2] * wm
-                v3 += coef[m, g + 3] * wm
-            row = Jb[idx[r]]
-            o0, o1, o2, o3 = row[g], row[g + 1], row[g + 2], row[g + 3]
-            row[g], row[g + 1], row[g + 2], row[g + 3] = o0 + v0, o1 + v1, o2 + v2, o3 + v3
-            q0 += v0 * (2.0 * o0 + v0)
-            q1 += v1 * (2.0 * o1 + v1)
-            q2 += v2 * (2.0 * o2 + v2)
-            q3 += v3 * (2.0 * o3 + v3)
+                for k in range(4):
+                    ca[m, g + k] = coef[m, g + k] * wa[m, a]
+            base = a * nb
+            p0 = p1 = p2 = p3 = 0.0
+            for b in range(nb):
+                v0 = v1 = v2 = v3 = 0.0
+                for m in range(m0, m1):
+                    wm = wb[m, b]
+                    v0 += ca[m, g] * wm
+                    v1 += ca[m, g + 1] * wm
+                    v2 += ca[m, g + 2] * wm
+                    v3 += ca[m, g + 3] * wm
+                r = base + b
+                o0, o1, o2, o3 = block[r, g], block[r, g + 1], block[r, g + 2], block[r, g + 3]
+                block[r, g], block[r, g + 1] = o0 + v0, o1 + v1
+                block[r, g + 2], block[r, g + 3] = o2 + v2, o3 + v3
+                p0 += v0 * (2.0 * o0 + v0)
+                p1 += v1 * (2.0 * o1 + v1)
+                p2 += v2 * (2.0 * o2 + v2)
+                p3 += v3 * (2.0 * o3 + v3)
+            q0 += p0
+            q1 += p1
+            q2 += p2
+            q3 += p3
         for k, q in enumerate((q0, q1, q2, q3)):
             if g + k < jsq.shape[0]:
                 jsq[g + k] += q
@@ -181,8 +280,8 @@ def _scatter_lanes(Jb, idx, n, wts, coef, m0, m1, jsq):
 
 @njit(cache=True)
 def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
-             x, xh, J, aux, status, active, road, road_pos, noise, u_ext, u_out, rec,
-             n_steps, rec_every, tnorm, tfhat):
+             x, xh, J, blocks, cells, aux, status, active, road, road_pos, noise, u_ext,
+             u_out, rec, n_steps, rec_every, tnorm, tfhat):
     """Integrate elements b0..b1-1 ``n_steps`` steps in place (see module docstring).
 
     With non-empty ``tnorm``/``tfhat`` it also leaves ‖θ‖ and θᵀψ(η̂) of the final state there.
@@ -201,9 +300,7 @@ def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
     ns = tab_w.shape[0]
     p = eta_idx.shape[0]
     mmax = fzi.shape[1] - 3
-    nact = 1
-    for j in range(p):
-        nact *= 2 if fzi[j, 0] == 1 else fzi[j, 1]
+    plen, nact, split, na = _cell_shape(fzi)  # ψ on a cell = wa (inputs < split) ⊗ wb
     n_road = road.shape[1]
 
     # Coefficients of the stage values I_q = alpha[q] I_n + sum_l beta[q, l] F_l and of
@@ -240,10 +337,11 @@ def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
     starts = np.zeros((ns, p), np.int64)
     lens = np.zeros((ns, p), np.int64)
     vals = np.zeros((ns, p, mmax))
-    idx = np.zeros((ns, nact), np.int64)
-    wts = np.zeros((ns, nact))
-    nq = np.zeros(ns, np.int64)
     lanes = J.shape[2]  # nsub padded to a multiple of 4
+    rows = np.zeros(nact, np.int64)
+    wa = np.zeros((ns, na))
+    wb = np.zeros((ns, nact // na))
+    ca = np.zeros((ns, lanes))
     G = np.zeros((ns, lanes))
     pd = np.zeros(ns)
     e1 = np.empty(nsub)
@@ -256,6 +354,8 @@ def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
     for bi in range(b0, b1):
         if not active[bi]:
             continue
+        # J at the element's active cell lives in its contiguous block (see Simulator).
+        block, cell = blocks[bi], cells[bi]
         for step in range(n_steps):
             if status[bi] != 0:
                 break
@@ -281,12 +381,15 @@ def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
                     full[nx + i] = u[i]
                 for j in range(p):
                     eta[j] = full[eta_idx[j]]
-                nq[q] = active_rules(fzi, fzf, eta, starts[q], lens[q], vals[q], idx[q],
-                                     wts[q])
+                cell_memberships(fzi, fzf, eta, starts[q], lens[q], vals[q])
+                if _cell_moved(cell, starts[q]):
+                    _switch_cell(J[bi], block, cell, starts[q], fzi, plen, rows, adapt)
                 for i in range(nsub):
                     o = offsets[i]
                     e1[i] = XHq[o] - (Xq[o] + noise[step, bi, i])
-                _gather_lanes(J[bi], idx[q], wts[q], nq[q], gather)
+                kron_weights(lens[q, :split], vals[q, :split], wa[q])
+                kron_weights(lens[q, split:], vals[q, split:], wb[q])
+                _gather_block(block, wa[q], wb[q], gather)
                 psq = 0.0
                 if adapt:
                     psq = psi_dot(starts[q], lens[q], vals[q], starts[q], lens[q], vals[q])
@@ -364,18 +467,21 @@ def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
             for l in range(ns):
                 for i in range(nsub):
                     coef[l, i] = beta[ns, l] * G[l, i] / s_new
-            same_cell = True  # all stages share the active rules: one merged scatter
-            for l in range(1, ns):
-                for j in range(p):
-                    if starts[l, j] != starts[0, j]:
-                        same_cell = False
+            same_cell = True  # all stages share the active cell: one merged update
+            for l in range(ns):
+                same_cell = same_cell and not _cell_moved(cell, starts[l])
             jsq = aux[bi, 2:]
             if same_cell:
-                _scatter_lanes(J[bi], idx[0], nq[0], wts, coef, 0, ns, jsq)
+                _add_block(block, wa, wb, coef, 0, ns, ca, jsq)
             else:
                 for l in range(ns):
-                    _scatter_lanes(J[bi], idx[l], nq[l], wts, coef, l, l + 1, jsq)
+                    if _cell_moved(cell, starts[l]):
+                        _switch_cell(J[bi], block, cell, starts[l], fzi, plen, rows, True)
+                    _add_block(block, wa, wb, coef, l, l + 1, ca, jsq)
             if s_new < 1e-100:  # fold the scale back into J before it underflows
+                kron_rows(fzi, cell, plen, rows)
+                _move_block(J[bi], rows, nact, block, True)
+                cell[0] = -1
                 for i in range(nsub):
                     aux[bi, 2 + i] = 0.0
                 for jr in range(J.shape[1]):
@@ -388,18 +494,20 @@ def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
                 if not np.isfinite(s_new * s_new * aux[bi, 2 + i]):
                     status[bi] = 1
     if tnorm.shape[0] > 0:
-        _theta_stats(b0, b1, ci, cf, fzi, fzf, x, xh, J, aux, u_out, tnorm, tfhat)
+        _theta_stats(b0, b1, ci, cf, fzi, fzf, x, xh, J, blocks, cells, aux, u_out, tnorm,
+                     tfhat)
 
 @njit(cache=True, parallel=True)
 def _advance_parallel(n_chunks, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
-                      x, xh, J, aux, status, active, road, road_pos, noise, u_ext, u_out, rec,
-                      n_steps, rec_every, tnorm, tfhat):
+                      x, xh, J, blocks, cells, aux, status, active, road, road_pos, noise,
+                      u_ext, u_out, rec, n_steps, rec_every, tnorm, tfhat):
     """:func:`_advance_range` over ``n_chunks`` slices of the batch in parallel threads."""
     n = x.shape[0]
     for c in prange(n_chunks):
         _advance_range(c * n // n_chunks, (c + 1) * n // n_chunks, ci, cf, pp, cp, fzi, fzf,
-                       gains, tab_a, tab_w, tab_c, x, xh, J, aux, status, active, road,
-                       road_pos, noise, u_ext, u_out, rec, n_steps, rec_every, tnorm, tfhat)
+                       gains, tab_a, tab_w, tab_c, x, xh, J, blocks, cells, aux, status, active,
+                       road, road_pos, noise, u_ext, u_out, rec, n_steps, rec_every, tnorm,
+                       tfhat)
 
 
 def _advance(*args: object) -> None:
@@ -511,7 +619,12 @@ class Simulator:
         nx, nsub, r = plant.n_states, observer.n_subsystems, observer.grid.n_rules
         self.x = np.zeros((self.n, nx))
         self.x_hat = np.zeros((self.n, nx))
-        self.J = np.zeros((self.n, r, -(-nsub // 4) * 4))  # θ lanes padded to 4s (SIMD)
+        lanes = -(-nsub // 4) * 4  # θ lanes padded to 4s (SIMD)
+        self._J = np.zeros((self.n, r, lanes))
+        # Each element's J at its active cell, kept contiguous between calls of the core
+        # (current there, stale in _J until written back); cell -1: none loaded.
+        self._blocks = np.zeros((self.n, observer.grid.n_active, lanes))
+        self._cells = np.full((self.n, observer.grid.n_inputs), -1, np.int64)
         self.aux = np.zeros((self.n, 2 + nsub))
         self.status = np.zeros(self.n, np.int8)
         self.road = np.zeros((self.n, 1, 2))
@@ -559,8 +672,15 @@ class Simulator:
         norm = np.empty(self.n)
         fhat = np.empty((self.n, self.observer.n_subsystems))
         _theta_stats(0, self.n, self._config_ints(_HOLD), self._cf, self._fzi, self._fzf,
-                     self.x, self.x_hat, self.J, self.aux, self.u, norm, fhat)
+                     self.x, self.x_hat, self._J, self._blocks, self._cells, self.aux, self.u,
+                     norm, fhat)
         return norm, fhat
+
+    @property
+    def J(self) -> np.ndarray:
+        """The scaled PI state, I = s·J (n, n_rules, lanes), lanes ≥ n_subsystems."""
+        _flush_blocks(self._J, self._blocks, self._cells, self._fzi, False)
+        return self._J
 
     @property
     def t(self) -> np.ndarray:
@@ -633,8 +753,9 @@ class Simulator:
             e1 = (x_hat0 - x0)[:, self.plant.output_index]
             full = np.concatenate([x_hat0, u0], axis=1)[:, list(obs.eta_index)]
             J += obs.c2 * obs.grid.psi(full)[:, :, None] * e1[:, None, :]
-        self.J[sel] = 0.0
-        self.J[sel, :, :obs.n_subsystems] = J
+        self._cells[sel, 0] = -1
+        self._J[sel] = 0.0
+        self._J[sel, :, :obs.n_subsystems] = J
         self.aux[sel, 2:] = np.sum(J * J, axis=1)
 
     def advance_unchecked(self, n_steps: int, u: np.ndarray, noise: np.ndarray | None,
@@ -655,8 +776,9 @@ class Simulator:
         """One call of the compiled core on this simulator's state."""
         _advance(self._config_ints(ctrl), self._cf, self.plant_params, ctrl.params, self._fzi,
                  self._fzf, self._gains, self._tab_a, self._tab_w, self._tab_c, self.x,
-                 self.x_hat, self.J, self.aux, self.status, active, self.road, self.road_pos,
-                 noise, u, self.u, rec, int(n_steps), int(record_every), tnorm, tfhat)
+                 self.x_hat, self._J, self._blocks, self._cells, self.aux, self.status, active,
+                 self.road, self.road_pos, noise, u, self.u, rec, int(n_steps),
+                 int(record_every), tnorm, tfhat)
 
     def advance(self, n_steps: int, u: np.ndarray | None = None,
                 controller: Controller | None = None, noise: np.ndarray | None = None,

@@ -11,7 +11,9 @@ from afo_gym.fuzzy import (
     Sigmoid,
     SmoothPartition,
     TriangularPartition,
-    active_rules,
+    cell_memberships,
+    kron_rows,
+    kron_weights,
     psi_dot,
 )
 from afo_gym.paper import EXAMPLE2_RANGES, example1_grid, example2_grid
@@ -67,8 +69,9 @@ def _sparse(grid: FuzzyGrid, eta: np.ndarray) -> tuple[np.ndarray, tuple]:
     starts, lens = np.zeros(p, np.int64), np.zeros(p, np.int64)
     vals = np.zeros((p, mmax))
     idx, w = np.zeros(grid.n_active, np.int64), np.zeros(grid.n_active)
-    n = active_rules(fzi, fzf, eta, starts, lens, vals, idx, w)
-    assert n == grid.n_active
+    cell_memberships(fzi, fzf, eta, starts, lens, vals)
+    n = kron_rows(fzi, starts, lens, idx)
+    assert kron_weights(lens, vals, w) == n == grid.n_active
     assert len(set(idx[:n])) == n
     dense = np.zeros(grid.n_rules)
     dense[idx[:n]] = w[:n]
@@ -104,7 +107,7 @@ def test_psi_equals_bruteforce_restatement(name, n_check):
 
 
 @pytest.mark.parametrize("name", sorted(GRIDS))
-def test_compiled_active_rules_equal_dense_and_bruteforce(name):
+def test_compiled_cell_rules_equal_dense_and_bruteforce(name):
     grid = GRIDS[name]()
     eta = _samples(grid, np.random.default_rng(3), 60)
     psi = grid.psi(eta)
