@@ -95,7 +95,8 @@ def main(argv: list[str] | None = None) -> dict:
               "  × single env")
     res["half_car_vs_pendulum"] = res["half_car"] / anchor
     res["vec256_vs_single"] = res["half_car_vec_256"] / res["half_car"]
-    per_round = [v / s for v, s in zip(samples["half_car_vec_256"], samples["half_car"])]
+    per_round = [v / s for v, s in zip(samples["half_car_vec_256"], samples["half_car"],
+                                                strict=True)]
     print(f"vector N=256 / single per round: {', '.join(f'{r:.2f}' for r in per_round)}")
     print(f"targets: half-car ≥ 0.25× Pendulum: {res['half_car_vs_pendulum']:.2f} "
           f"({'met' if res['half_car_vs_pendulum'] >= 0.25 else 'MISSED'}); "
