@@ -113,13 +113,10 @@ def _cell_shape(fzi):
 def _switch_cell(Jb, block, cell, new, fzi, lens, rows, store):
     """Make ``block`` hold J at the cell ``new``, writing the loaded cell back first when
     ``store`` (the block, not J, is current for the loaded cell's rules)."""
-    n = rows.shape[0]
     if store and cell[0] >= 0:
-        kron_rows(fzi, cell, lens, rows)
-        _move_block(Jb, rows, n, block, True)
+        _move_block(Jb, block, cell, fzi, lens, rows, True)
     cell[:] = new
-    kron_rows(fzi, cell, lens, rows)
-    _move_block(Jb, rows, n, block, False)
+    _move_block(Jb, block, cell, fzi, lens, rows, False)
 
 
 @njit(cache=True)
@@ -129,8 +126,7 @@ def _flush_blocks(J, blocks, cells, fzi, invalidate):
     rows = np.empty(n, np.int64)
     for bi in range(J.shape[0]):
         if cells[bi, 0] >= 0:
-            kron_rows(fzi, cells[bi], lens, rows)
-            _move_block(J[bi], rows, n, blocks[bi], True)
+            _move_block(J[bi], blocks[bi], cells[bi], fzi, lens, rows, True)
             if invalidate:
                 cells[bi, 0] = -1
 
@@ -199,8 +195,10 @@ def _cell_moved(cell, starts):
 
 
 @njit(cache=True)
-def _move_block(Jb, rows, n, block, store):
-    """Copy the cell's rows of J into the contiguous ``block`` (or back, with ``store``)."""
+def _move_block(Jb, block, cell, fzi, lens, rows, store):
+    """Copy J's rows of ``cell`` into the contiguous ``block`` (or back, with ``store``);
+    ``rows`` is scratch for their indices."""
+    n = kron_rows(fzi, cell, lens, rows)
     lanes = block.shape[1]
     if store:
         for r in range(n):
@@ -479,8 +477,7 @@ def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
                         _switch_cell(J[bi], block, cell, starts[l], fzi, plen, rows, True)
                     _add_block(block, wa, wb, coef, l, l + 1, ca, jsq)
             if s_new < 1e-100:  # fold the scale back into J before it underflows
-                kron_rows(fzi, cell, plen, rows)
-                _move_block(J[bi], rows, nact, block, True)
+                _move_block(J[bi], block, cell, fzi, plen, rows, True)
                 cell[0] = -1
                 for i in range(nsub):
                     aux[bi, 2 + i] = 0.0
