@@ -246,11 +246,12 @@ class FuzzyGrid:
 # Compiled helpers used by the simulator core (one sample at a time).
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def input_memberships(fzi, fzf, j, eta_j, vals):
-    """Normalised memberships of input j into ``vals``; returns the first active index.
+    """Normalised memberships of input j into row j of ``vals`` (p, m_max); returns the first
+    active index.
 
-    The active memberships are ``vals[:2]`` for a triangular partition, all m_j otherwise.
+    The active memberships are ``vals[j, :2]`` for a triangular partition, all m_j otherwise.
     """
     e = min(max(eta_j, fzf[j, 0]), fzf[j, 1])
     m = fzi[j, 1]
@@ -260,8 +261,8 @@ def input_memberships(fzi, fzf, j, eta_j, vals):
         while i < m - 2 and e > fzf[j, 3 + i]:
             i += 1
         w = (e - fzf[j, 2 + i]) / (fzf[j, 3 + i] - fzf[j, 2 + i])
-        vals[0] = 1.0 - w
-        vals[1] = w
+        vals[j, 0] = 1.0 - w
+        vals[j, 1] = w
         return i
     total = 0.0
     for i in range(m):
@@ -270,10 +271,10 @@ def input_memberships(fzi, fzf, j, eta_j, vals):
             v = np.exp(-((e - c) ** 2) / wb)
         else:
             v = 1.0 / (1.0 + np.exp(-wb * (e - c)))
-        vals[i] = v
+        vals[j, i] = v
         total += v
     for i in range(m):
-        vals[i] /= total
+        vals[j, i] /= total
     return 0
 
 
@@ -285,7 +286,7 @@ def cell_memberships(fzi, fzf, eta, starts, lens, vals):
     are the Kronecker product of the ``vals[j, :lens[j]]`` (see :func:`kron_rows`).
     """
     for j in range(eta.shape[0]):
-        starts[j] = input_memberships(fzi, fzf, j, eta[j], vals[j])
+        starts[j] = input_memberships(fzi, fzf, j, eta[j], vals)
         lens[j] = 2 if fzi[j, 0] == PART_TRIANGULAR else fzi[j, 1]
 
 
@@ -332,7 +333,7 @@ def kron_weights(lens, vals, w):
     return n
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def psi_dot(starts1, lens1, vals1, starts2, lens2, vals2):
     """ψ(η)ᵀψ(η') from the per-input factors (ψ is a Kronecker product)."""
     prod = 1.0

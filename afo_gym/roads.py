@@ -9,6 +9,7 @@ from types import MappingProxyType
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 from scipy.special import exprel
 
 __all__ = [
@@ -207,8 +208,22 @@ class ISO8608Road:
         psi = np.multiply.outer(h * np.arange(block), omega)  # (block, waves)
         left = np.concatenate([amp * np.cos(theta), -amp * np.sin(theta)], axis=-1)
         right = np.concatenate([np.cos(psi), np.sin(psi)], axis=-1)
-        heights = (left @ right.T).reshape(2, n_blocks * block)[:, :n_points]
-        return heights.T.copy()
+        heights = np.empty((2, n_blocks, block))
+        _products(left, right, heights)
+        return heights.reshape(2, n_blocks * block)[:, :n_points].T.copy()
+
+
+@njit(cache=True, fastmath={"reassoc", "contract", "nsz"})
+def _products(left, right, out):
+    """out[s, q, r] = Σ_k left[s, q, k] right[r, k]: ``left @ right.T`` computed the same way
+    whatever the thread count (BLAS results differ in the last bits between thread counts)."""
+    for s in range(left.shape[0]):
+        for q in range(left.shape[1]):
+            for r in range(right.shape[0]):
+                acc = 0.0
+                for k in range(left.shape[2]):
+                    acc += left[s, q, k] * right[r, k]
+                out[s, q, r] = acc
 
 
 def _uniform_step(t: np.ndarray) -> float | None:

@@ -20,9 +20,9 @@ step as the dense one, in exact arithmetic; tests check the two agree.
 
 The rules active at η̂ form a cell (2^p of them for triangular partitions).  Each
 element keeps J on its current cell in a contiguous block that persists between
-calls and is written back to J only when η̂ moves to another cell (or J is read):
-stage values sum ψ = w_a ⊗ w_b over the block in short independent chains, and a
-step's forcings are added to it in one pass.
+calls and is written back to J only when η̂ moves to another cell (or J is read).
+The block is lane-major (subsystem, rule), so that stage values Σ_r J_r ψ_r and a
+step's forcings, added in one pass, run as SIMD loops over the cell's rules.
 
 Timing conventions: the controller is sampled once per step (zero-order hold
 over dt); the road is tabulated on a grid of dt/2 so that RK4's stages read it
@@ -146,8 +146,9 @@ def _theta_stats(b0, b1, ci, cf, fzi, fzf, x, xh, J, blocks, cells, aux, u, norm
     lens = np.zeros(p, np.int64)
     vals = np.zeros((p, fzi.shape[1] - 3))
     rows = np.zeros(nact, np.int64)
-    wa = np.zeros(na)
-    wb = np.zeros(nact // na)
+    wa = np.zeros((1, na))
+    wb = np.zeros((1, nact // na))
+    psi = np.zeros((1, nact))
     g = np.zeros(J.shape[2])
     eta = np.empty(p)
     for bi in range(b0, b1):
@@ -157,9 +158,10 @@ def _theta_stats(b0, b1, ci, cf, fzi, fzf, x, xh, J, blocks, cells, aux, u, norm
         cell_memberships(fzi, fzf, eta, starts, lens, vals)
         if _cell_moved(cells[bi], starts):
             _switch_cell(J[bi], blocks[bi], cells[bi], starts, fzi, plen, rows, adapt)
-        kron_weights(lens[:split], vals[:split], wa)
-        kron_weights(lens[split:], vals[split:], wb)
-        _gather_block(blocks[bi], wa, wb, g)
+        kron_weights(lens[:split], vals[:split], wa[0])
+        kron_weights(lens[split:], vals[split:], wb[0])
+        _psi_cell(wa, wb, psi, 0)
+        _gather_block(blocks[bi], psi, 0, g)
         psq = psi_dot(starts, lens, vals, starts, lens, vals)
         s = aux[bi, _AUX_S]
         th2 = 0.0
@@ -185,7 +187,7 @@ def _control(ctrl, t, xfb, u_ext, cp, u):
         force_scalar(xfb, cp[:12], cp[12:15], u)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cell_moved(cell, starts):
     """Whether the active cell ``starts`` differs from the loaded one ``cell``."""
     for j in range(cell.shape[0]):
@@ -196,87 +198,78 @@ def _cell_moved(cell, starts):
 
 @njit(cache=True)
 def _move_block(Jb, block, cell, fzi, lens, rows, store):
-    """Copy J's rows of ``cell`` into the contiguous ``block`` (or back, with ``store``);
+    """Copy J's rows of ``cell`` into the lane-major ``block`` (or back, with ``store``);
     ``rows`` is scratch for their indices."""
     n = kron_rows(fzi, cell, lens, rows)
-    lanes = block.shape[1]
+    lanes = block.shape[0]
     if store:
         for r in range(n):
             jr = rows[r]
             for g in range(lanes):
-                Jb[jr, g] = block[r, g]
+                Jb[jr, g] = block[g, r]
     else:
         for r in range(n):
             jr = rows[r]
             for g in range(lanes):
-                block[r, g] = Jb[jr, g]
+                block[g, r] = Jb[jr, g]
 
 
-@njit(cache=True)
-def _gather_block(block, wa, wb, out):
-    """out[i] = Σ_r block[r, i] ψ_r for every lane i, with ψ = wa ⊗ wb on the cell.
+# The block sums below may be reordered (SIMD); they hold no finiteness checks.
+_SIMD = {"reassoc", "contract", "nsz"}
 
-    Summed as Σ_a wa[a] Σ_b block[a nb + b, i] wb[b]: short independent chains (fast).
-    """
-    nb = wb.shape[0]
-    for g in range(0, block.shape[1], 4):  # four lanes at a time (SIMD-friendly)
+
+@njit(cache=True, fastmath=_SIMD)
+def _psi_cell(wa, wb, psi, q):
+    """ψ of stage q on the cell, psi[q] = wa[q] ⊗ wb[q] (rule order of :func:`kron_rows`)."""
+    nb = wb.shape[1]
+    for a in range(wa.shape[1]):
+        w = wa[q, a]
+        for b in range(nb):
+            psi[q, a * nb + b] = w * wb[q, b]
+
+
+@njit(cache=True, fastmath=_SIMD)
+def _gather_block(block, psi, q, out):
+    """out[i] = Σ_r block[i, r] psi[q, r] for every lane i (four lanes per pass over ψ)."""
+    n = psi.shape[1]
+    for g in range(0, block.shape[0], 4):
         s0 = s1 = s2 = s3 = 0.0
-        for a in range(wa.shape[0]):
-            base = a * nb
-            t0 = t1 = t2 = t3 = 0.0
-            for b in range(nb):
-                wr = wb[b]
-                t0 += block[base + b, g] * wr
-                t1 += block[base + b, g + 1] * wr
-                t2 += block[base + b, g + 2] * wr
-                t3 += block[base + b, g + 3] * wr
-            w = wa[a]
-            s0 += t0 * w
-            s1 += t1 * w
-            s2 += t2 * w
-            s3 += t3 * w
+        for r in range(n):
+            w = psi[q, r]
+            s0 += block[g, r] * w
+            s1 += block[g + 1, r] * w
+            s2 += block[g + 2, r] * w
+            s3 += block[g + 3, r] * w
         out[g], out[g + 1], out[g + 2], out[g + 3] = s0, s1, s2, s3
 
 
-@njit(cache=True)
-def _add_block(block, wa, wb, coef, m0, m1, ca, jsq):
-    """block[r, i] += Σ_{m0 ≤ m < m1} coef[m, i] ψ_m,r with ψ_m = wa[m] ⊗ wb[m];
-    jsq[i] += the change of ‖J_i‖² (``ca`` is scratch of coef's shape)."""
-    nb = wb.shape[1]
-    for g in range(0, block.shape[1], 4):
-        q0 = q1 = q2 = q3 = 0.0
-        for a in range(wa.shape[1]):
-            for m in range(m0, m1):
-                for k in range(4):
-                    ca[m, g + k] = coef[m, g + k] * wa[m, a]
-            base = a * nb
-            p0 = p1 = p2 = p3 = 0.0
-            for b in range(nb):
-                v0 = v1 = v2 = v3 = 0.0
-                for m in range(m0, m1):
-                    wm = wb[m, b]
-                    v0 += ca[m, g] * wm
-                    v1 += ca[m, g + 1] * wm
-                    v2 += ca[m, g + 2] * wm
-                    v3 += ca[m, g + 3] * wm
-                r = base + b
-                o0, o1, o2, o3 = block[r, g], block[r, g + 1], block[r, g + 2], block[r, g + 3]
-                block[r, g], block[r, g + 1] = o0 + v0, o1 + v1
-                block[r, g + 2], block[r, g + 3] = o2 + v2, o3 + v3
-                p0 += v0 * (2.0 * o0 + v0)
-                p1 += v1 * (2.0 * o1 + v1)
-                p2 += v2 * (2.0 * o2 + v2)
-                p3 += v3 * (2.0 * o3 + v3)
-            q0 += p0
-            q1 += p1
-            q2 += p2
-            q3 += p3
-        for k, q in enumerate((q0, q1, q2, q3)):
-            if g + k < jsq.shape[0]:
-                jsq[g + k] += q
+@njit(cache=True, fastmath=_SIMD)
+def _add_block(block, psi, coef, m0, m1, dv, jsq):
+    """block[i, r] += Σ_{m0 ≤ m < m1} coef[m, i] ψ_m,r; jsq[i] += the change of ‖J_i‖²
+    (``dv`` is scratch of the block's shape)."""
+    n = psi.shape[1]
+    for i in range(jsq.shape[0]):
+        d = dv[i]
+        c = coef[m0, i]
+        p = psi[m0]
+        for r in range(n):
+            d[r] = c * p[r]
+        for m in range(m0 + 1, m1):
+            c = coef[m, i]
+            p = psi[m]
+            for r in range(n):
+                d[r] += c * p[r]
+        row = block[i]
+        q = 0.0
+        for r in range(n):
+            v = d[r]
+            o = row[r]
+            row[r] = o + v
+            q += v * (2.0 * o + v)
+        jsq[i] += q
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract"})
 def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
              x, xh, J, blocks, cells, aux, status, active, road, road_pos, noise, u_ext,
              u_out, rec, n_steps, rec_every, tnorm, tfhat):
@@ -339,7 +332,8 @@ def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
     rows = np.zeros(nact, np.int64)
     wa = np.zeros((ns, na))
     wb = np.zeros((ns, nact // na))
-    ca = np.zeros((ns, lanes))
+    psi = np.zeros((ns, nact))
+    dv = np.zeros((lanes, nact))
     G = np.zeros((ns, lanes))
     pd = np.zeros(ns)
     e1 = np.empty(nsub)
@@ -387,7 +381,8 @@ def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
                     e1[i] = XHq[o] - (Xq[o] + noise[step, bi, i])
                 kron_weights(lens[q, :split], vals[q, :split], wa[q])
                 kron_weights(lens[q, split:], vals[q, split:], wb[q])
-                _gather_block(block, wa[q], wb[q], gather)
+                _psi_cell(wa, wb, psi, q)
+                _gather_block(block, psi, q, gather)
                 psq = 0.0
                 if adapt:
                     psq = psi_dot(starts[q], lens[q], vals[q], starts[q], lens[q], vals[q])
@@ -470,12 +465,12 @@ def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
                 same_cell = same_cell and not _cell_moved(cell, starts[l])
             jsq = aux[bi, 2:]
             if same_cell:
-                _add_block(block, wa, wb, coef, 0, ns, ca, jsq)
+                _add_block(block, psi, coef, 0, ns, dv, jsq)
             else:
                 for l in range(ns):
                     if _cell_moved(cell, starts[l]):
                         _switch_cell(J[bi], block, cell, starts[l], fzi, plen, rows, True)
-                    _add_block(block, wa, wb, coef, l, l + 1, ca, jsq)
+                    _add_block(block, psi, coef, l, l + 1, dv, jsq)
             if s_new < 1e-100:  # fold the scale back into J before it underflows
                 _move_block(J[bi], block, cell, fzi, plen, rows, True)
                 cell[0] = -1
@@ -620,7 +615,7 @@ class Simulator:
         self._J = np.zeros((self.n, r, lanes))
         # Each element's J at its active cell, kept contiguous between calls of the core
         # (current there, stale in _J until written back); cell -1: none loaded.
-        self._blocks = np.zeros((self.n, observer.grid.n_active, lanes))
+        self._blocks = np.zeros((self.n, lanes, observer.grid.n_active))
         self._cells = np.full((self.n, observer.grid.n_inputs), -1, np.int64)
         self.aux = np.zeros((self.n, 2 + nsub))
         self.status = np.zeros(self.n, np.int8)
@@ -742,18 +737,26 @@ class Simulator:
         self.status[sel] = OK
         self.aux[sel, _AUX_T] = 0.0
         self.aux[sel, _AUX_S] = 1.0
-        theta0 = np.zeros((obs.n_subsystems, obs.grid.n_rules)) if obs.theta0 is None \
-            else np.asarray(obs.theta0)
-        J = np.broadcast_to(theta0.T, (len(sel),) + theta0.T.shape).copy()
-        if obs.adaptation:
-            J *= 1.0 + obs.c2 * obs.sigma
-            e1 = (x_hat0 - x0)[:, self.plant.output_index]
-            full = np.concatenate([x_hat0, u0], axis=1)[:, list(obs.eta_index)]
-            J += obs.c2 * obs.grid.psi(full)[:, :, None] * e1[:, None, :]
+        nsub = obs.n_subsystems
         self._cells[sel, 0] = -1
         self._J[sel] = 0.0
-        self._J[sel, :, :obs.n_subsystems] = J
-        self.aux[sel, 2:] = np.sum(J * J, axis=1)
+        if obs.theta0 is not None:
+            self._J[sel, :, :nsub] = (1.0 + obs.c2 * obs.sigma if obs.adaptation else 1.0) \
+                * np.asarray(obs.theta0).T
+        self.aux[sel, 2:] = 0.0
+        e1 = (x_hat0 - x0)[:, self.plant.output_index]
+        # ψ's term: only where ẽ1(0) ≠ 0 (often nowhere: x̂(0) = x(0)).
+        moved = np.flatnonzero(np.any(e1 != 0.0, axis=1)) if obs.adaptation else sel[:0]
+        if moved.size:
+            full = np.concatenate([x_hat0, u0], axis=1)[moved][:, list(obs.eta_index)]
+            psi = obs.grid.psi(full)
+            self._J[sel[moved], :, :nsub] += obs.c2 * psi[:, :, None] * e1[moved, None, :]
+            if obs.theta0 is None:  # ‖J_i‖² = (c₂ ẽ1_i)² ‖ψ‖²
+                self.aux[sel[moved], 2:] = (obs.c2 * e1[moved]) ** 2 \
+                    * np.sum(psi * psi, axis=1)[:, None]
+        if obs.theta0 is not None:
+            J = self._J[sel, :, :nsub]
+            self.aux[sel, 2:] = np.einsum("nri,nri->ni", J, J)
 
     def advance_unchecked(self, n_steps: int, u: np.ndarray, noise: np.ndarray | None,
                           active: np.ndarray) -> None:

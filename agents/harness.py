@@ -18,7 +18,8 @@ Metric definitions (half-car; every RMS is over the control steps of the episode
   ``estimate`` when it has one, e.g. :class:`agents.estimators.EKFController`);
   ``rms_estimation_error`` = sqrt(mean_i (est_err_i / s_i)²), dimensionless, with the
   per-state scales s of :data:`ERROR_SCALES` (1.0 ≈ an error as large as the signal).
-* ``terminated``, ``diverged`` (observer), ``length`` (control steps), ``duration`` (s).
+* ``terminated``, ``diverged`` (observer), ``length`` (control steps), ``duration`` (s),
+  ``return``: the sum of the env's rewards (termination penalty included).
 
 Mass–spring–damper: ``rms_regulation_error`` (x1 − r, m), ``peak_regulation_error``,
 ``control_effort`` (N² s), per-state and ``rms_estimation_error`` (scales 1 m, 1 m/s).
@@ -51,9 +52,9 @@ ERROR_SCALES = {
 STATE_NAMES = {"half_car": half_car.STATE_NAMES, "mass_spring_damper": ("x1", "x2")}
 _KEYS = {
     "half_car": ("state", "heave_acc", "pitch_acc", "suspension_travel", "tire_deflection",
-                 "force", "estimation_error", "observer_diverged"),
+                 "force", "estimation_error", "observer_diverged", "reward"),
     "mass_spring_damper": ("state", "reference", "force", "estimation_error",
-                           "observer_diverged"),
+                           "observer_diverged", "reward"),
 }
 ControllerFactory = Callable[[Any], Any]
 
@@ -166,7 +167,8 @@ def episode_metrics(record: Record) -> dict[str, Any]:
     out: dict[str, Any] = {"seed": record.seed, "length": record.length,
                            "duration": record.length * record.control_period,
                            "terminated": record.terminated,
-                           "diverged": bool(sig["observer_diverged"].any())}
+                           "diverged": bool(sig["observer_diverged"].any()),
+                           "return": float(np.sum(sig["reward"]))}
     end = _finite_prefix(sig)
     names = STATE_NAMES[record.plant]
     values = (_half_car if record.plant == "half_car" else _mass_spring_damper)(

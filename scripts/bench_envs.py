@@ -1,11 +1,12 @@
 """Env throughput, measured in one process next to Pendulum-v1 (the speed anchor).
 
-    python scripts/bench_envs.py [--seconds 1] [--rounds 5] [--json PATH]
+    python scripts/bench_envs.py [--seconds 0.3] [--rounds 15] [--json PATH]
 
 Prints steps/s of AFO-HalfCar-v0 and AFO-MassSpringDamper-v0 through ``gym.make`` (with
 random actions, resets included), Pendulum-v1 through ``gym.make``, their ratio, and the
 native vector env's env-steps/s at N = 1, 16, 256 with its ratio to the single env.
-Every figure is measured in ``--rounds`` interleaved rounds and reported as the median.
+Every figure is measured in ``--rounds`` interleaved rounds and reported as the median; each
+ratio is the median of the per-round ratios (figure and reference measured back to back).
 Targets: AFO-HalfCar-v0 ≥ 0.25× Pendulum-v1; vector N = 256 ≥ 5× the single env.
 """
 
@@ -66,38 +67,44 @@ class VectorRate:
 
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--seconds", type=float, default=1.0, help="measuring time per figure and round")
-    p.add_argument("--rounds", type=int, default=5,
+    p.add_argument("--seconds", type=float, default=0.3, help="measuring time per figure and round")
+    p.add_argument("--rounds", type=int, default=15,
                    help="interleaved rounds; each figure is the median over them")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
-    meters = {"pendulum": SingleRate("Pendulum-v1"), "half_car": SingleRate("AFO-HalfCar-v0"),
-              "mass_spring_damper": SingleRate("AFO-MassSpringDamper-v0")}
-    for n in (1, 16, 256):
+    # Each figure is measured right after the one it is compared with (the same slow or
+    # fast spell of a shared machine hits both), and every ratio is the median of the
+    # per-round ratios.
+    meters = {"pendulum": SingleRate("Pendulum-v1"), "half_car": SingleRate("AFO-HalfCar-v0")}
+    for n in (256, 16, 1):
         meters[f"half_car_vec_{n}"] = VectorRate("AFO-HalfCar-v0", n)
-    # Interleaved rounds, so that a slow spell of a shared machine hits every figure alike.
+    meters["mass_spring_damper"] = SingleRate("AFO-MassSpringDamper-v0")
     samples: dict[str, list[float]] = {k: [] for k in meters}
     for _ in range(max(1, args.rounds)):
         for key, meter in meters.items():
             samples[key].append(meter(args.seconds))
     res: dict = {"numba_threads": numba.get_num_threads(), "rounds": args.rounds,
-                 "samples": samples}
+                 "seconds": args.seconds, "samples": samples}
     res.update({k: float(np.median(v)) for k, v in samples.items()})
-    anchor = res["pendulum"]
-    print(f"{'figure (median of ' + str(args.rounds) + ' rounds)':<34}{'steps/s':>12}{'ratio':>10}")
-    print(f"{'Pendulum-v1 (gym.make)':<34}{anchor:>12,.0f}{1.0:>10.2f}")
-    for key, label in (("half_car", "AFO-HalfCar-v0 (gym.make)"),
-                       ("mass_spring_damper", "AFO-MassSpringDamper-v0 (gym.make)")):
-        print(f"{label:<34}{res[key]:>12,.0f}{res[key] / anchor:>10.2f}  × Pendulum")
-    for n in (1, 16, 256):
-        r = res[f"half_car_vec_{n}"]
-        print(f"{f'AFO-HalfCar-v0 vector N={n}':<34}{r:>12,.0f}{r / res['half_car']:>10.2f}"
-              "  × single env")
-    res["half_car_vs_pendulum"] = res["half_car"] / anchor
-    res["vec256_vs_single"] = res["half_car_vec_256"] / res["half_car"]
-    per_round = [v / s for v, s in zip(samples["half_car_vec_256"], samples["half_car"],
-                                                strict=True)]
-    print(f"vector N=256 / single per round: {', '.join(f'{r:.2f}' for r in per_round)}")
+
+    def ratio(key: str, ref: str) -> tuple[float, float, float]:
+        r = np.array(samples[key]) / np.array(samples[ref])
+        return tuple(float(q) for q in np.percentile(r, [50, 25, 75]))
+
+    print(f"{'figure (median of ' + str(args.rounds) + ' rounds)':<34}{'steps/s':>12}"
+          f"{'ratio':>8}  (quartiles of the per-round ratio)")
+    print(f"{'Pendulum-v1 (gym.make)':<34}{res['pendulum']:>12,.0f}{1.0:>8.2f}")
+    rows = [("half_car", "AFO-HalfCar-v0 (gym.make)", "pendulum", "× Pendulum"),
+            ("mass_spring_damper", "AFO-MassSpringDamper-v0 (gym.make)", "pendulum",
+             "× Pendulum")]
+    rows += [(f"half_car_vec_{n}", f"AFO-HalfCar-v0 vector N={n}", "half_car", "× single env")
+             for n in (1, 16, 256)]
+    for key, label, ref, unit in rows:
+        mid, lo, hi = ratio(key, ref)
+        res[f"{key}_ratio"] = mid
+        print(f"{label:<34}{res[key]:>12,.0f}{mid:>8.2f}  {unit} ({lo:.2f}–{hi:.2f})")
+    res["half_car_vs_pendulum"] = res["half_car_ratio"]
+    res["vec256_vs_single"] = res["half_car_vec_256_ratio"]
     print(f"targets: half-car ≥ 0.25× Pendulum: {res['half_car_vs_pendulum']:.2f} "
           f"({'met' if res['half_car_vs_pendulum'] >= 0.25 else 'MISSED'}); "
           f"vector N=256 ≥ 5× single: {res['vec256_vs_single']:.2f} "

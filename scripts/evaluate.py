@@ -33,9 +33,9 @@ from agents.harness import (  # noqa: E402
 from agents.sb3 import load_policy  # noqa: E402
 
 HALF_CAR = "AFO-HalfCar-v0"
-SHOWN = {HALF_CAR: ("rms_heave_acc", "wk_rms_heave_acc", "rms_travel", "dtl_front",
+SHOWN = {HALF_CAR: ("return", "rms_heave_acc", "wk_rms_heave_acc", "rms_travel", "dtl_front",
                     "control_energy", "rms_estimation_error"),
-         "AFO-MassSpringDamper-v0": ("rms_regulation_error", "control_effort",
+         "AFO-MassSpringDamper-v0": ("return", "rms_regulation_error", "control_effort",
                                      "rms_estimation_error")}
 
 

@@ -2,7 +2,7 @@
 
 Example (the documented run, see BENCHMARKS.md):
 
-    python scripts/train_sb3.py --env AFO-HalfCar-v0 --algo PPO --total-timesteps 400000 \
+    python scripts/train_sb3.py --env AFO-HalfCar-v0 --algo PPO --total-timesteps 1500000 \
         --n-envs 16 --seed 0 --out runs/ppo_estimate \
         --env-kwargs '{"road": "iso8608", "road_class": "C", "speed": 20.0}'
 
@@ -70,11 +70,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def default_algo_kwargs(algo: str, n_envs: int) -> dict:
     """Hyper-parameters that work on AFO-HalfCar-v0 (overridable with --algo-kwargs)."""
     if algo == "PPO":
-        # log_std_init -2: exploration noise of ~0.14 max_force; the default (std 1, i.e. random
-        # full-scale forces) buries the comfort signal and PPO plateaus at the passive return.
-        return dict(n_steps=max(64, 2048 // n_envs), batch_size=256, gamma=0.99,
-                    gae_lambda=0.95, learning_rate=3e-4, ent_coef=0.0, n_epochs=10,
-                    policy_kwargs=dict(log_std_init=-2.0))
+        # log_std_init -3: exploration noise of ~0.05 max_force (200 N on the half-car); SB3's
+        # std 1 (random full-scale forces) buries the comfort signal and PPO plateaus at the
+        # passive return. lr 1e-4 on 4096-step rollouts: steadier than 3e-4 on 2048, which
+        # drifted between -1200 and -2800 when fed x̂ (BENCHMARKS.md).
+        return dict(n_steps=max(64, 4096 // n_envs), batch_size=512, gamma=0.99,
+                    gae_lambda=0.95, learning_rate=1e-4, ent_coef=0.0, n_epochs=10,
+                    policy_kwargs=dict(log_std_init=-3.0))
     return dict(buffer_size=300_000, learning_starts=5_000, batch_size=256, gamma=0.99,
                 train_freq=1, gradient_steps=max(1, n_envs // 4))
 

@@ -198,6 +198,10 @@ class EpisodeBatch:
         self.task = task
         self.n = int(n)
         self.horizon = int(horizon or task.default_horizon)
+        # Roads cover at least the default horizon, so that a vector env with a shorter
+        # max_episode_steps draws the same roads as single envs (Gymnasium 1.x does not tell
+        # an env made by gym.make its TimeLimit; a single env assumes the default).
+        self._road_horizon = max(self.horizon, task.default_horizon)
         self.sim = Simulator(task.plant, task.observer, self.n, task.dt, task.method)
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         self.steps = np.zeros(self.n, np.int64)
@@ -207,7 +211,6 @@ class EpisodeBatch:
         self._noise = np.zeros((task.substeps, self.n, task.n_outputs))
         self._all = np.ones(self.n, bool)
         self._zero_y = np.zeros((self.n, task.n_outputs))
-        self._terminated = np.zeros(self.n, bool)
         self._out_idx = task.plant.output_index
         self._obs_mode = OBSERVE_MODES.index(task.observe)
         self.observation_space_dim = task.obs_high.size
@@ -224,12 +227,13 @@ class EpisodeBatch:
         for name, width, kind in common:
             self._layout.append((name, c, c + width, kind))
             c += width
-        self._c_theta, self._c_clip, self._c_penalty, self._c_task = c - 6, c - 5, c - 1, c
+        self._c_clip, self._c_task = c - 5, c
         self._layout += [(name, c + lo, c + hi, _VEC if hi > lo + 1 else _FLOAT)
                          for name, (lo, hi) in task.columns.items() if name != "envelope"]
         self._width = c + max(hi for _, hi in task.columns.values())
-        self._c_reward = c + task.columns["reward"][0]
-        self._c_envelope = c + task.columns["envelope"][0]
+        # Columns _post_step fills: θ norm, termination penalty, reward, envelope flag.
+        self._columns = np.array([c - 6, c - 1, c + task.columns["reward"][0],
+                                  c + task.columns["envelope"][0]])
 
     def seed(self, i: int, seed: int | None) -> None:
         self.rngs[i] = seeding.np_random(seed)[0]
@@ -238,7 +242,7 @@ class EpisodeBatch:
         """Start new episodes for the elements in ``mask`` (all by default); returns obs."""
         sel = np.arange(self.n) if mask is None else np.flatnonzero(mask)
         if sel.size:
-            eps = [self.task.sample_episode(self.rngs[i], self.horizon) for i in sel]
+            eps = [self.task.sample_episode(self.rngs[i], self._road_horizon) for i in sel]
             length = max(e.road.shape[0] for e in eps)
             road = np.stack([np.concatenate([e.road, np.repeat(e.road[-1:], length
                                                                - e.road.shape[0], 0)])
@@ -289,20 +293,20 @@ class EpisodeBatch:
         sim.advance_unchecked(task.substeps, self._force, noise, act)
         task.evaluate(sim, clipped, table[:, self._c_task:])
         obs = np.empty((self.n, self.observation_space_dim), np.float32)
-        _post_step(sim.x, sim.x_hat, sim.status, sim.aux, self._out_idx,
+        terminated = np.empty(self.n, bool)
+        _post_step(sim.x, sim.x_hat, sim.status, sim.aux, sim.theta_norm, self._out_idx,
                    self._zero_y if noise is None else noise[-1], act, task.state_high,
-                   self._obs_mode, task.obs_high, self._force, self.measurement, table, obs,
-                   self._c_envelope, self._terminated)
-        table[:, self._c_theta] = sim.theta_norm
-        terminated = self._terminated.copy()
-        # Ending early must not pay: a terminated episode is charged for the steps it skips.
-        penalty = np.where(terminated, -task.termination_penalty * np.maximum(
-            self.horizon - self.steps, 0), 0.0)
-        table[:, self._c_penalty] = penalty
-        table[:, self._c_reward] += penalty
+                   self._obs_mode, task.obs_high, self._force, self.measurement, self.steps,
+                   self.horizon, task.termination_penalty, table, obs, self._columns,
+                   terminated)
         if self._shifts:
             obs = self.observation()
-        return obs, table[:, self._c_reward], terminated, table
+        return obs, table[:, self._columns[2]], terminated, table
+
+    @property
+    def info_names(self) -> list[str]:
+        """The keys of :meth:`info`."""
+        return [name for name, *_ in self._layout]
 
     def info(self, table: np.ndarray, row: int | None = None) -> dict[str, Any]:
         """``info`` from a step's table: arrays over the batch, or scalars of one ``row``."""
@@ -344,10 +348,13 @@ def _apply_action(a, max_force, active, force, clipped, clip_count, steps, table
 
 
 @njit(cache=True)
-def _post_step(x, xh, status, aux, out_idx, noise_y, active, state_high, obs_mode, obs_high,
-               force, measurement, table, obs, c_envelope, terminated):
-    """Measurements, the common info columns, termination flags and observations."""
+def _post_step(x, xh, status, aux, theta_norm, out_idx, noise_y, active, state_high, obs_mode,
+               obs_high, force, measurement, steps, horizon, penalty_rate, table, obs,
+               columns, terminated):
+    """Measurements, the common info columns, termination flags (a terminated episode is
+    charged ``penalty_rate`` per step it skips: ending early must not pay) and observations."""
     nx, ny, nu = x.shape[1], out_idx.shape[0], force.shape[1]
+    c_theta, c_penalty, c_reward, c_envelope = columns[0], columns[1], columns[2], columns[3]
     for bi in range(x.shape[0]):
         if active[bi]:
             for k in range(ny):
@@ -365,11 +372,15 @@ def _post_step(x, xh, status, aux, out_idx, noise_y, active, state_high, obs_mod
             table[bi, c + j] = force[bi, j]
         c += nu
         table[bi, c] = aux[bi, 0]
+        table[bi, c_theta] = theta_norm[bi]
         observer_bad = status[bi] == 1 or beyond
         table[bi, c + 4] = 1.0 if observer_bad else 0.0
         plant_bad = (status[bi] == 2 and not observer_bad) or table[bi, c_envelope] > 0
         table[bi, c + 5] = 1.0 if plant_bad else 0.0
         terminated[bi] = observer_bad or plant_bad
+        penalty = -penalty_rate * max(horizon - steps[bi], 0) if terminated[bi] else 0.0
+        table[bi, c_penalty] = penalty
+        table[bi, c_reward] += penalty
         src = xh[bi] if obs_mode == 0 else (measurement[bi] if obs_mode == 1 else x[bi])
         for i in range(obs.shape[1]):
             obs[bi, i] = min(max(src[i], -obs_high[i]), obs_high[i])

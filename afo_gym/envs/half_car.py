@@ -133,19 +133,33 @@ class HalfCarTask(Task):
         self._weights = np.array([s.w_heave_acc, s.w_pitch_acc, s.w_travel, s.w_tire,
                                   s.w_effort])
         self._limits = np.array([s.max_heave, s.max_pitch, s.max_travel])
+        self._grids: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
+        lo, hi = scale_range("sprung_mass_scale", s.sprung_mass_scale)
+        self._fixed_params = self.nominal_params.scaled(lo).to_array() if lo == hi else None
 
     def sample_episode(self, rng: np.random.Generator, horizon: int) -> Episode:
         s = self.settings
-        t = np.arange(2 * horizon * self.substeps + 3) * (self.dt / 2)
-        road = self.road_model.sample(t, rng)
-        if s.road == "iso8608":
+        t, fixed_road = self._time_grid(horizon)
+        if fixed_road is None:  # a new random road
             ramp = np.clip(t / _RAMP_TIME, 0.0, 1.0)
-            road = road * (ramp * ramp * (3 - 2 * ramp))[:, None]
+            road = self.road_model.sample(t, rng) * (ramp * ramp * (3 - 2 * ramp))[:, None]
+        else:
+            road = fixed_road
         mass = draw_scale(rng, "sprung_mass_scale", s.sprung_mass_scale)
         x0 = rng.normal(0.0, 1.0, 8) * self._state_scale * s.init_state_std \
             if s.init_state_std > 0 else np.zeros(8)
-        return Episode(x0=x0, x_hat0=np.zeros(8), road=road,
-                       plant_params=self.nominal_params.scaled(mass).to_array())
+        params = self._fixed_params if self._fixed_params is not None else \
+            self.nominal_params.scaled(mass).to_array()
+        return Episode(x0=x0, x_hat0=np.zeros(8), road=road, plant_params=params)
+
+    def _time_grid(self, horizon: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """The road's dt/2 grid for ``horizon`` control steps, and the road table on it when
+        it is deterministic (bump, flat); both cached (episode starts are frequent)."""
+        if horizon not in self._grids:
+            t = np.arange(2 * horizon * self.substeps + 3) * (self.dt / 2)
+            fixed = None if self.settings.road == "iso8608" else self.road_model.sample(t)
+            self._grids[horizon] = (t, fixed)
+        return self._grids[horizon]
 
     columns = {"reward_heave_acc": (0, 1), "reward_pitch_acc": (1, 2), "reward_travel": (2, 3),
                "reward_tire": (3, 4), "reward_effort": (4, 5), "reward": (5, 6),

@@ -61,6 +61,7 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._needs_reset = np.zeros(self.num_envs, bool)
+        self._mask_keys = [f"_{name}" for name in self._batch.info_names]  # info's masks
 
     @property
     def simulator(self):
@@ -97,7 +98,7 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
         truncated &= ~starting
         done = terminated | truncated
         valid = ~starting
-        info = {**info, **{f"_{k}": valid for k in info}}
+        info.update(dict.fromkeys(self._mask_keys, valid))
         if mode == AutoresetMode.SAME_STEP and done.any():
             info["final_obs"] = np.where(done[:, None], obs, 0.0).astype(np.float32)
             info["_final_obs"] = done
