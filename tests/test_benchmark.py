@@ -114,3 +114,12 @@ def test_evaluate_scores_a_policy_next_to_the_baselines(tiny_model, tmp_path):
                       max_episode_steps=40)
     assert [{k: r[k] for k in d} for r, d in zip(mine, direct, strict=True)] == direct
     assert all(math.isfinite(r["rms_heave_acc"]) for r in rows)
+
+
+def test_bench_envs_ratios_are_medians_of_paired_rounds(capsys):
+    res = load_script("bench_envs").main(["--seconds", "0.02", "--rounds", "3"])
+    vec, single = res["samples"]["half_car_vec_256"], res["samples"]["half_car"]
+    assert len(vec) == len(single) == 3 and min(vec + single) > 0
+    paired = sorted(v / s for v, s in zip(vec, single, strict=True))
+    assert res["vec256_vs_single"] == pytest.approx(paired[1])
+    assert "vector N=256 ≥ 5× single" in capsys.readouterr().out
