@@ -269,6 +269,7 @@ def _add_block(block, psi, coef, m0, m1, dv, jsq):
         jsq[i] += q
 
 
+# "contract" lets LLVM fuse multiply-adds (FMA); it leaves the isfinite guards intact.
 @njit(cache=True, fastmath={"contract"})
 def _advance_range(b0, b1, ci, cf, pp, cp, fzi, fzf, gains, tab_a, tab_w, tab_c,
              x, xh, J, blocks, cells, aux, status, active, road, road_pos, noise, u_ext,

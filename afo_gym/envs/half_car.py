@@ -158,6 +158,9 @@ class HalfCarTask(Task):
         if horizon not in self._grids:
             t = np.arange(2 * horizon * self.substeps + 3) * (self.dt / 2)
             fixed = None if self.settings.road == "iso8608" else self.road_model.sample(t)
+            for a in (t, fixed):
+                if a is not None:
+                    a.flags.writeable = False  # shared by every episode
             self._grids[horizon] = (t, fixed)
         return self._grids[horizon]
 
