@@ -202,28 +202,47 @@ class ISO8608Road:
         n_points = t.size
         block = math.isqrt(n_points - 1) + 1
         n_blocks = -(-n_points // block)
-        h = self.speed * step
-        coarse = self.speed * t[0] + offsets[:, None] + h * block * np.arange(n_blocks)
-        theta = np.multiply.outer(coarse, omega) + phase  # (2, n_blocks, waves)
-        psi = np.multiply.outer(h * np.arange(block), omega)  # (block, waves)
-        left = np.concatenate([amp * np.cos(theta), -amp * np.sin(theta)], axis=-1)
-        right = np.concatenate([np.cos(psi), np.sin(psi)], axis=-1)
         heights = np.empty((2, n_blocks, block))
-        _products(left, right, heights)
+        _wave_sums(self.speed * t[0] + offsets, self.speed * step, omega, amp, phase, heights)
         return heights.reshape(2, n_blocks * block)[:, :n_points].T.copy()
 
 
 @njit(cache=True, fastmath={"reassoc", "contract", "nsz"})
-def _products(left, right, out):
-    """out[s, q, r] = Σ_k left[s, q, k] right[r, k]: ``left @ right.T`` computed the same way
-    whatever the thread count (BLAS results differ in the last bits between thread counts)."""
-    for s in range(left.shape[0]):
-        for q in range(left.shape[1]):
-            for r in range(right.shape[0]):
+def _wave_sums(x0, h, omega, amp, phase, out):
+    """out[s, q, r] = Σ_k amp_k cos(ω_k x + φ_k) at x = x0[s] + (q B + r) h, B = out.shape[2].
+
+    The angles of the block starts (θ_q) and of the offsets inside a block (ψ_r) advance by
+    rotations, so only a few sines and cosines per wave are evaluated; the rounding of the
+    recurrences grows like q + r ulps (≈ 1e-15 m on a 5 s road).  Computed the same way whatever
+    the thread count (a BLAS product would not be).
+    """
+    n_off, n_blocks, block = out.shape
+    waves = omega.shape[0]
+    cos_psi = np.empty((block, waves))
+    sin_psi = np.empty((block, waves))
+    lc = np.empty(waves)  # amp cos θ_q
+    ls = np.empty(waves)  # amp sin θ_q
+    cos_b = np.cos(omega * (h * block))  # the rotation from θ_q to θ_{q+1}
+    sin_b = np.sin(omega * (h * block))
+    for k in range(waves):
+        cd, sd = np.cos(omega[k] * h), np.sin(omega[k] * h)
+        c, sn = 1.0, 0.0
+        for r in range(block):
+            cos_psi[r, k], sin_psi[r, k] = c, sn
+            c, sn = c * cd - sn * sd, sn * cd + c * sd
+    for s in range(n_off):
+        for k in range(waves):
+            theta = omega[k] * x0[s] + phase[k]
+            lc[k], ls[k] = amp[k] * np.cos(theta), amp[k] * np.sin(theta)
+        for q in range(n_blocks):
+            for r in range(block):
                 acc = 0.0
-                for k in range(left.shape[2]):
-                    acc += left[s, q, k] * right[r, k]
+                for k in range(waves):
+                    acc += lc[k] * cos_psi[r, k] - ls[k] * sin_psi[r, k]
                 out[s, q, r] = acc
+            for k in range(waves):
+                lc[k], ls[k] = (lc[k] * cos_b[k] - ls[k] * sin_b[k],
+                                ls[k] * cos_b[k] + lc[k] * sin_b[k])
 
 
 def _uniform_step(t: np.ndarray) -> float | None:

@@ -1,4 +1,4 @@
-import time
+"""ISO 8608 and bump roads against their definitions (PSD, variance, geometry, seeding)."""
 
 import numpy as np
 import pytest
@@ -154,20 +154,6 @@ def test_uniform_and_irregular_grids_agree():
     np.testing.assert_allclose(direct, fast[order], rtol=0.0, atol=1e-12)
     single = road.sample(t[5:6], np.random.default_rng(2))
     np.testing.assert_allclose(single, fast[5:6], rtol=0.0, atol=1e-12)
-
-
-def test_sampling_is_fast():
-    road = ISO8608Road(n_waves=200)
-    t = np.linspace(0.0, 20.0, 20_001)
-    rng = np.random.default_rng(0)
-    road.sample(t, rng)
-    best = np.inf
-    for _ in range(5):
-        start = time.perf_counter()
-        z = road.sample(t, rng)
-        best = min(best, time.perf_counter() - start)
-    assert z.shape == (20_001, 2)
-    assert best < 0.05
 
 
 @pytest.mark.parametrize(

@@ -218,7 +218,9 @@ class HalfCarEnv(AFOEnv):
           + w_effort Σ a²]
     at the end of the control period; defaults 1, 0.5, 0.1, 0.1, 0.01.  A step that
     terminates the episode also gets −``termination_penalty`` (10) × the control steps
-    the episode had left, so that ending early never pays.  Each term is in
+    the episode had left, so that ending early never pays (left of ``max_episode_steps``
+    in the vector env; of the default 1000 in a single env, which Gymnasium 1.x's
+    ``gym.make`` does not tell its TimeLimit).  Each term is in
     ``info["reward_<term>"]`` (``reward_termination`` for the last one).
 
     ## Starting State

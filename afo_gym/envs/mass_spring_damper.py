@@ -144,8 +144,9 @@ class MassSpringDamperEnv(AFOEnv):
 
     ## Rewards
     r = −[w_position (x1 − r)² + w_velocity (x2 − ṙ)² + w_effort a²], defaults 1, 0.1,
-    0.01, and on termination −``termination_penalty`` (10) × the steps left; terms in
-    ``info["reward_<term>"]``.  ``reference``: "zero" (regulation),
+    0.01, and on termination −``termination_penalty`` (10) × the steps left (as for the
+    half-car: of ``max_episode_steps`` in the vector env, of the default 1000 in a single
+    env); terms in ``info["reward_<term>"]``.  ``reference``: "zero" (regulation),
     "square" or "sine" (``ref_amplitude`` m, ``ref_period`` s).
 
     ## Starting State
