@@ -79,11 +79,9 @@ def unknown_f(x, u, p, out):
 @njit(cache=True)
 def rhs(t, x, u, w, p, dx):
     """ẋ of eq. (44) with road heights ``w = [z_rf, z_rr]``."""
-    f = np.empty(4)
-    unknown_f(x, u, p, f)
+    unknown_f(x, u, p, dx[1::2])  # f_i is ẋ_{2i+1} (no scratch array in the hot loop)
     for i in range(4):
         dx[2 * i] = x[2 * i + 1]
-        dx[2 * i + 1] = f[i]
     dx[5] += p[10] * w[0] / p[1]
     dx[7] += p[11] * w[1] / p[2]
 
