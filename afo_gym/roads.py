@@ -196,7 +196,9 @@ class ISO8608Road:
             heights = np.empty(x.size)
             for i in range(0, x.size, _CHUNK):
                 chunk = x[i : i + _CHUNK]
-                heights[i : i + _CHUNK] = np.cos(np.multiply.outer(chunk, omega) + phase) @ amp
+                # einsum, not BLAS: the same bits whatever the thread count
+                heights[i : i + _CHUNK] = np.einsum(
+                    "pk,k->p", np.cos(np.multiply.outer(chunk, omega) + phase), amp)
             return heights.reshape(t.size, 2)
         # x_j = x0 + (q B + r) h: cos(theta_q + psi_r) = cos theta cos psi - sin theta sin psi.
         n_points = t.size
