@@ -1,28 +1,26 @@
 """afo-gym: Gymnasium envs of uncertain nonlinear plants seen through an adaptive fuzzy observer.
 
-Importing the package registers ``AFO-MassSpringDamper-v0`` and ``AFO-HalfCar-v0``
-(``gym.make("afo_gym:AFO-HalfCar-v0")`` works without a prior import).
+Importing the package registers ``AFO-MassSpringDamper-v0``, ``AFO-HalfCar-v0`` and
+``AFO-Plant-v0`` (any registered plant, ``plant=`` its name or spec);
+``gym.make("afo_gym:AFO-HalfCar-v0")`` works without a prior import.
 """
 
-from gymnasium.envs.registration import register, registry
-
+from afo_gym.control import Controller, ControllerSpec, register_controller
+from afo_gym.envs.registration import register_env
 from afo_gym.fuzzy import FuzzyGrid, Gaussian, Sigmoid, SmoothPartition, TriangularPartition
 from afo_gym.observer import KAPPA_ALIASES, KAPPAS, ObserverConfig, kappa
-from afo_gym.sim import Controller, PlantModel, Simulator
+from afo_gym.plants import PLANTS, PlantSpec, register_plant
+from afo_gym.sim import Simulator, Status
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "KAPPAS", "KAPPA_ALIASES", "Controller", "FuzzyGrid", "Gaussian", "ObserverConfig",
-    "PlantModel", "Sigmoid", "Simulator", "SmoothPartition", "TriangularPartition", "kappa",
+    "KAPPAS", "KAPPA_ALIASES", "PLANTS", "Controller", "ControllerSpec", "FuzzyGrid",
+    "Gaussian", "ObserverConfig", "PlantSpec", "Sigmoid", "Simulator", "SmoothPartition",
+    "Status", "TriangularPartition", "kappa", "register_controller", "register_env",
+    "register_plant",
 ]
 
-_ENVS = {
-    "AFO-MassSpringDamper-v0": ("mass_spring_damper:MassSpringDamperEnv",
-                                "vector:MassSpringDamperVectorEnv"),
-    "AFO-HalfCar-v0": ("half_car:HalfCarEnv", "vector:HalfCarVectorEnv"),
-}
-for _id, (_single, _vector) in _ENVS.items():
-    if _id not in registry:
-        register(id=_id, entry_point=f"afo_gym.envs.{_single}",
-                 vector_entry_point=f"afo_gym.envs.{_vector}", max_episode_steps=1000)
+register_env("AFO-MassSpringDamper-v0", "afo_gym.envs.mass_spring_damper:MassSpringDamperEnv")
+register_env("AFO-HalfCar-v0", "afo_gym.envs.half_car:HalfCarEnv")
+register_env("AFO-Plant-v0", "afo_gym.envs.plant:PlantEnv")

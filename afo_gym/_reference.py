@@ -7,47 +7,39 @@ Plant, observer (eq. 10) and adaptation (eq. 40) are one ODE in the state
     x̂˙ = A x̂ + B θᵀψ(η̂) − L κ(ẽ1),   L = gain_vector(n, k)          (eq. 10)
     θ = (I − c₂ẽ1ψ)/(1 + c₂σ),   İ = −σc₁θ − c₁ẽ1ψ                   (eq. 40)
 
-integrated with classical RK4 or explicit Euler.  Conventions are those of
-:mod:`afo_gym.sim`: the controller is sampled once per step at the step's start
-and held; the road is tabulated on the dt/2 grid; noise is held over a step; t
-advances by ``t += dt``; I(0) = (1 + c₂σ)θ₀ + c₂ẽ1(0)ψ(η̂(0)) with the noise-free
+integrated with any method of :data:`afo_gym.integrators.METHODS` written out as a plain
+additive Runge–Kutta loop over the dense state (the IMEX stages' scalar equations solved by
+``scipy.optimize.brentq``, independently of the core's Newton).  Conventions are those of
+:mod:`afo_gym.sim`: the controller is sampled once per step at the step's start and held;
+the road is tabulated on the dt/2 grid (linear interpolation off it); noise is held over a
+step; t advances by ``t += dt``; I(0) = (1 + c₂σ)θ₀ + c₂ẽ1(0)ψ(η̂(0)) with the noise-free
 ẽ1(0).  One trajectory in plain numpy; the model functions it shares with the core (plant
-right-hand sides, κ, law 46) are tested on their own.
+right-hand sides, κ, the controllers' laws) are tested on their own.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import brentq
 
-from afo_gym.control import BacksteppingGains, backstepping_force
+from afo_gym.control import Controller
+from afo_gym.integrators import METHODS
 from afo_gym.observer import ObserverConfig, gain_vector, kappa
-from afo_gym.plants import half_car, mass_spring_damper
-from afo_gym.plants.half_car import HalfCarParams
-from afo_gym.sim import (
-    CTRL_BACKSTEPPING,
-    CTRL_SQUARE,
-    OBSERVER_DIVERGED,
-    OK,
-    PLANT_DIVERGED,
-    Controller,
-    PlantModel,
-    Records,
-)
+from afo_gym.plants.base import PlantSpec, plant_spec
+from afo_gym.sim import Records, Status
 
 __all__ = ["DenseReference"]
-
-_PLANT_FUNCS = {"mass_spring_damper": mass_spring_damper, "half_car": half_car}
-
 
 class DenseReference:
     """One plant/observer pair integrated as a single dense ODE (see module docstring)."""
 
-    def __init__(self, plant: PlantModel, observer: ObserverConfig, dt: float = 1e-3,
-                 method: str = "rk4") -> None:
-        if method not in ("rk4", "euler"):
-            raise ValueError(f"method must be 'rk4' or 'euler', got {method!r}")
-        self.plant, self.obs, self.dt, self.method = plant, observer, float(dt), method
-        self._funcs = _PLANT_FUNCS[plant.name]
+    def __init__(self, plant: PlantSpec | str, observer: ObserverConfig, dt: float = 1e-3,
+                 method: str = "rk4", params: object = None) -> None:
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
+        plant = plant_spec(plant)
+        self.plant, self.obs, self.dt, self.method = plant, observer, float(dt), METHODS[method]
+        self.params = plant.params_array(params)
         nx, n_sub = plant.n_states, observer.n_subsystems
         # Block-diagonal chain matrices A, B and gains L of eq. (3), (10).
         self.A = np.zeros((nx, nx))
@@ -65,11 +57,12 @@ class DenseReference:
               u0: np.ndarray | None = None) -> None:
         """Start at (x0, x̂0); ``road`` (T, 2) on the dt/2 grid; θ(0) = θ₀."""
         o = self.obs
-        self.t, self.status, self.road_pos = 0.0, OK, 0
+        self.t, self.status, self.road_pos = 0.0, Status.OK, 0
         self.x = np.array(x0, dtype=float)
         self.x_hat = np.array(x_hat0, dtype=float)
         self.u = np.zeros(self.plant.n_inputs) if u0 is None else np.array(u0, dtype=float)
-        self.road = np.zeros((1, 2)) if road is None else np.asarray(road, dtype=float)
+        self.road = np.zeros((1, self.plant.n_exogenous)) if road is None else \
+            np.asarray(road, dtype=float)
         if o.adaptation:
             e1 = (self.x_hat - self.x)[self.out_idx]
             self.I = (1 + o.c2 * o.sigma) * self.theta0 + o.c2 * e1[:, None] * self._psi(
@@ -91,60 +84,90 @@ class DenseReference:
             return I, psi, e1
         return (I - o.c2 * e1[:, None] * psi[None, :]) / (1 + o.c2 * o.sigma), psi, e1
 
-    def derivative(self, t: float, x: np.ndarray, x_hat: np.ndarray, I: np.ndarray,
-                   u: np.ndarray, w: np.ndarray, noise: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(ẋ, x̂˙, İ) of the joint ODE."""
+    def corrective(self, e1: np.ndarray) -> np.ndarray:
+        """The output injection −L κ(ẽ1) (eq. 10), per state."""
+        o = self.obs
+        return -self.L @ kappa(o.kappa, e1, o.mu, o.k_o, o.eps0, o.p)
+
+    def explicit(self, t: float, x: np.ndarray, x_hat: np.ndarray, I: np.ndarray,
+                 u: np.ndarray, w: np.ndarray, noise: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ẋ, the observer's x̂˙ without the corrective term, İ) of the joint ODE."""
         o = self.obs
         theta, psi, e1 = self.theta(x, x_hat, I, u, noise)
-        f_hat = theta @ psi
-        kap = kappa(o.kappa, e1, o.mu, o.k_o, o.eps0, o.p)
-        dxh = self.A @ x_hat + self.B @ f_hat - self.L @ kap  # eq. (10)
+        dxh = self.A @ x_hat + self.B @ (theta @ psi)  # eq. (10)
         dI = -o.sigma * o.c1 * theta - o.c1 * e1[:, None] * psi[None, :] if o.adaptation \
             else np.zeros_like(I)  # eq. (40)
         dx = np.empty_like(x)
-        self._funcs.rhs(t, x, u, w, self.plant.params, dx)
+        self.plant.rhs(t, x, u, w, self.params, dx)
         return dx, dxh, dI
 
     def control(self, controller: Controller, u_ext: np.ndarray) -> np.ndarray:
         """The input of this step (sampled at its start, held over it)."""
-        if controller.code == CTRL_SQUARE:
-            amp, period = controller.params
-            return np.array([amp if (self.t % period) < 0.5 * period else -amp])
-        if controller.code == CTRL_BACKSTEPPING:
-            state = self.x_hat if controller.feedback == "estimate" else self.x
-            p = controller.params
-            params = HalfCarParams(*p[:12])
-            gains = BacksteppingGains(*(float(v) for v in p[12:15]))
-            return backstepping_force(state, params, gains)
-        return np.array(u_ext, dtype=float)
+        state = self.x_hat if controller.feedback == "estimate" else self.x
+        u = np.empty(self.plant.n_inputs)
+        controller.spec.law(self.t, state, np.asarray(u_ext, dtype=float), controller.params, u)
+        return u
 
-    def _road(self, offset: int) -> np.ndarray:
-        return self.road[min(self.road_pos + offset, len(self.road) - 1)]
+    def _road(self, node: float) -> np.ndarray:
+        pos = self.road_pos + 2.0 * node
+        i0 = min(int(pos), len(self.road) - 1)
+        frac = pos - int(pos)
+        if frac == 0.0 or i0 == len(self.road) - 1:
+            return self.road[i0]
+        return self.road[i0] + frac * (self.road[i0 + 1] - self.road[i0])
+
+    def _solve(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """ẽ1 with ẽ1 + c κ(ẽ1) = r per subsystem (brentq on [−|r|, |r|])."""
+        o = self.obs
+        out = np.empty_like(r)
+        for i, (ri, ci) in enumerate(zip(r, c, strict=True)):
+            if ri == 0.0:
+                out[i] = 0.0
+                continue
+            def g(e, ri=ri, ci=ci):
+                return e + ci * kappa(o.kappa, np.array([e]), o.mu, o.k_o, o.eps0, o.p)[0] - ri
+            if o.variant.term == "sign" and abs(ri) <= ci * o.mu:
+                out[i] = 0.0  # sign's set-valued root
+            else:
+                out[i] = brentq(g, -abs(ri), abs(ri), xtol=1e-300,
+                                rtol=4 * np.finfo(float).eps, maxiter=500)
+        return out
 
     def step(self, u: np.ndarray, noise: np.ndarray) -> None:
-        """One RK4 or Euler step of dt with u and noise held."""
-        dt, t = self.dt, self.t
-        y0 = (self.x, self.x_hat, self.I)
-        if self.method == "euler":
-            k1 = self.derivative(t, *y0, u, self._road(0), noise)
-            new = [a + dt * d for a, d in zip(y0, k1, strict=True)]
-        else:
-            def at(k: tuple, h: float) -> list[np.ndarray]:
-                return [a + h * d for a, d in zip(y0, k, strict=True)]
-            k1 = self.derivative(t, *y0, u, self._road(0), noise)
-            k2 = self.derivative(t + dt / 2, *at(k1, dt / 2), u, self._road(1), noise)
-            k3 = self.derivative(t + dt / 2, *at(k2, dt / 2), u, self._road(1), noise)
-            k4 = self.derivative(t + dt, *at(k3, dt), u, self._road(2), noise)
-            new = [a + dt / 6 * (d1 + 2 * d2 + 2 * d3 + d4)
-                   for a, d1, d2, d3, d4 in zip(y0, k1, k2, k3, k4, strict=True)]
-        x, x_hat, I = new
+        """One step of dt of the additive Runge–Kutta method, u and noise held."""
+        m, dt, t = self.method, self.dt, self.t
+        s = m.stages
+        kx, kxe, kxi, kI = [], [], [], []
+        for q in range(s):
+            X = self.x + dt * sum((m.a_explicit[q, l] * kx[l] for l in range(q)),
+                                  np.zeros_like(self.x))
+            R = self.x_hat + dt * sum((m.a_explicit[q, l] * kxe[l] + m.a_implicit[q, l]
+                                       * kxi[l] for l in range(q)), np.zeros_like(self.x))
+            II = self.I + dt * sum((m.a_explicit[q, l] * kI[l] for l in range(q)),
+                                   np.zeros_like(self.I))
+            y = X[self.out_idx] + noise
+            g = dt * m.a_implicit[q, q]
+            e1 = self._solve(R[self.out_idx] - y, g * self.L[self.out_idx].diagonal()) \
+                if g else R[self.out_idx] - y
+            fi = self.corrective(e1)
+            XH = R + g * fi
+            node = m.nodes[q]
+            dx, dxh, dI = self.explicit(t + node * dt, X, XH, II, u, self._road(node), noise)
+            kx.append(dx)
+            kxe.append(dxh)
+            kxi.append(fi)
+            kI.append(dI)
+        x = self.x + dt * sum(m.b_explicit[l] * kx[l] for l in range(s))
+        x_hat = self.x_hat + dt * sum(m.b_explicit[l] * kxe[l] + m.b_implicit[l] * kxi[l]
+                                      for l in range(s))
+        I = self.I + dt * sum(m.b_explicit[l] * kI[l] for l in range(s))
         if not np.all(np.isfinite(x)):
-            self.status = PLANT_DIVERGED
+            self.status = Status.PLANT_DIVERGED
             return
         if not (np.all(np.isfinite(x_hat)) and np.max(np.abs(x_hat)) <= self.obs.divergence_bound
                 and np.all(np.isfinite(I))):
-            self.status = OBSERVER_DIVERGED
+            self.status = Status.OBSERVER_DIVERGED
             return
         self.x, self.x_hat, self.I = x, x_hat, I
         self.u = u
@@ -164,13 +187,13 @@ class DenseReference:
         noise = np.zeros((n_steps, n_sub)) if noise is None else np.asarray(noise, dtype=float)
         rows: dict[str, list] = {k: [] for k in ("t", "x", "x_hat", "u", "f_hat", "f", "th")}
         for step in range(n_steps):
-            if self.status != OK:
+            if self.status != Status.OK:
                 break
             u_now = self.control(ctrl, u_ext)
             if step % record_every == 0:
                 theta, psi, _ = self.theta(self.x, self.x_hat, self.I, u_now, noise[step])
                 f = np.empty(n_sub)
-                self._funcs.unknown_f(self.x, u_now, self.plant.params, f)
+                self.plant.unknown_f(self.x, u_now, self.params, f)
                 for key, val in zip(rows, (self.t, self.x, self.x_hat, u_now, theta @ psi, f,
                                            np.linalg.norm(theta)), strict=True):
                     rows[key].append(np.array(val, dtype=float))

@@ -1,7 +1,19 @@
-"""The backstepping suspension law (46) of Lin & Huang, as used in the paper's Example 2.
+"""Controllers run inside the compiled core, as plug-ins; and the backstepping law (46).
 
-Signs re-derived (shared/spec/MODEL.md §6): with a flat road and the true
-state, the closed loop satisfies ż1 = −c₁z1 + z2 and ż2 = −z1 − c₂z2, where
+An in-loop controller is a :class:`ControllerSpec`: a name and one jitted law
+
+    law(t, x, u_ext, p, u)   # writes the input u at time t from the fed-back state x
+                             # (true or estimated), the external input u_ext (what the
+                             # caller passes, e.g. an env's action) and parameters p
+
+registered like a plant (:mod:`afo_gym.plugins`).  :class:`Controller` pairs a spec with its
+parameter vector and says what it is fed.  The three built in: ``hold`` (u = u_ext, what the
+envs use), ``square_wave`` (Example 1's input) and ``backstepping`` (law 46).  A user's own
+state-feedback law is one more spec, written anywhere.
+
+Law (46) of Lin & Huang, as used in the paper's Example 2 (signs re-derived,
+docs/model.md §6): with a flat road and the true state, the closed loop satisfies
+ż1 = −c₁z1 + z2 and ż2 = −z1 − c₂z2, where
 
     z1 = x1 + κ (m_s x2 + m_uf x6 + m_ur x8)
     z2 = x2 − κ [(K_tf+K_tr) x1 − (aK_tf − bK_tr) sin x3 − K_tf(z_sf − x5) − K_tr(z_sr − x7)]
@@ -12,15 +24,67 @@ The law regulates heave only: every constant pitch angle is an equilibrium.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
+from numba.extending import overload
 
+from afo_gym import plugins
 from afo_gym._checks import check_number
 from afo_gym.plants.half_car import HalfCarParams
 
-__all__ = ["BacksteppingGains", "backstepping_force", "backstepping_errors"]
+__all__ = ["BacksteppingGains", "Controller", "ControllerSpec", "CONTROLLERS",
+           "backstepping_errors", "backstepping_force", "register_controller", "control_law"]
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerSpec:
+    """A controller law for the core; ``n_states``/``n_inputs`` restrict the plants it fits."""
+
+    name: str
+    law: Callable[..., None]
+    n_states: int | None = None
+    n_inputs: int | None = None
+    tag: plugins.Tag = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not hasattr(self.law, "py_func"):
+            raise ValueError("law must be a numba-jitted function (@njit)")
+        object.__setattr__(self, "tag", plugins.register("controller", self.name, self,
+                                                         self.law))
+
+    def check_plant(self, n_states: int, n_inputs: int) -> None:
+        """ValueError unless this law fits a plant of these sizes."""
+        if (self.n_states not in (None, n_states)) or (self.n_inputs not in (None, n_inputs)):
+            raise ValueError(f"controller {self.name!r} needs a plant with {self.n_states} "
+                             f"states and {self.n_inputs} inputs, got {n_states} and "
+                             f"{n_inputs}")
+
+
+#: Every registered controller by name.
+CONTROLLERS: dict[str, ControllerSpec] = {}
+
+
+def register_controller(spec: ControllerSpec) -> ControllerSpec:
+    """Make ``spec`` known by its name."""
+    CONTROLLERS[spec.name] = spec
+    return spec
+
+
+def control_law(tag, t, x, u_ext, p, u):  # pragma: no cover - compiled only
+    """The law of the controller named by ``tag`` (see the module docstring)."""
+    raise TypeError("control_law is only callable from compiled code")
+
+
+@overload(control_law)
+def _control_law(tag, t, x, u_ext, p, u):
+    spec = plugins.lookup(tag, "controller")
+    if spec is not None:
+        fn = spec.law
+        return lambda tag, t, x, u_ext, p, u: fn(t, x, u_ext, p, u)
+    return None
 
 
 @dataclass(frozen=True)
@@ -40,7 +104,7 @@ class BacksteppingGains:
 
 
 @njit(cache=True)
-def errors_scalar(x, p, g, out):
+def errors_scalar(x, p, g):
     """Backstepping errors (z1, z2) of law (46) at state ``x``."""
     ms, muf, mur, a, b, Ktf, Ktr = p[0], p[1], p[2], p[4], p[5], p[10], p[11]
     c1, kap = g[0], g[2]
@@ -49,8 +113,7 @@ def errors_scalar(x, p, g, out):
     z2 = (x[1] - kap * ((Ktf + Ktr) * x[0] - (a * Ktf - b * Ktr) * s3
                         - Ktf * (x[0] - a * s3 - x[4]) - Ktr * (x[0] + b * s3 - x[6]))
           + c1 * z1)
-    out[0] = z1
-    out[1] = z2
+    return z1, z2
 
 
 @njit(cache=True)
@@ -59,21 +122,20 @@ def force_scalar(x, p, g, u):
     ms, a, b, kf, kr, Bf, Br, Ktf, Ktr = (p[0], p[4], p[5], p[6], p[7], p[8], p[9], p[10],
                                           p[11])
     c1, c2, kap = g[0], g[1], g[2]
-    z = np.empty(2)
-    errors_scalar(x, p, g, z)
+    z1, z2 = errors_scalar(x, p, g)
     c3 = np.cos(x[2])
     s3 = np.sin(x[2])
     u[0] = (ms * (kap * (Ktf + Ktr) * x[1] - kap * Ktf * (x[1] - a * x[3] * c3 - x[5])
-                  + (c1 * c1 - 1.0) * z[0])
+                  + (c1 * c1 - 1.0) * z1)
             + (Bf + Br) * x[1] + kf * (x[0] - a * s3 - x[4]) - Bf * x[5])
     u[1] = (ms * (-kap * (a * Ktf - b * Ktr) * x[3] * c3 - kap * Ktr * (x[1] + b * x[3] * c3 - x[7])
-                  - (c1 + c2) * z[1])
+                  - (c1 + c2) * z2)
             - (a * Bf - b * Br) * x[3] * c3 + kr * (x[0] + b * s3 - x[6]) - Br * x[7])
 
 
-def _apply(kernel, x: np.ndarray, params: HalfCarParams | None,
+def _apply(kernel: Callable, x: np.ndarray, params: HalfCarParams | None,
            gains: BacksteppingGains | None) -> np.ndarray:
-    """Evaluate a per-state ``kernel`` (writing 2 values) over states (..., 8)."""
+    """Evaluate a per-state ``kernel`` (giving 2 values) over states (..., 8)."""
     x = np.asarray(x, dtype=float)
     if x.ndim not in (1, 2) or x.shape[-1] != 8:
         raise ValueError(f"x must have shape (8,) or (batch, 8), got {x.shape}")
@@ -88,6 +150,11 @@ def _apply(kernel, x: np.ndarray, params: HalfCarParams | None,
     return out.reshape(x.shape[:-1] + (2,))
 
 
+@njit(cache=True)
+def _errors_into(x, p, g, out):
+    out[0], out[1] = errors_scalar(x, p, g)
+
+
 def backstepping_force(x: np.ndarray, params: HalfCarParams | None = None,
                        gains: BacksteppingGains | None = None) -> np.ndarray:
     """Law (46): forces (..., 2) in newtons for states (..., 8)."""
@@ -97,4 +164,69 @@ def backstepping_force(x: np.ndarray, params: HalfCarParams | None = None,
 def backstepping_errors(x: np.ndarray, params: HalfCarParams | None = None,
                         gains: BacksteppingGains | None = None) -> np.ndarray:
     """(z1, z2) of law (46) for states (..., 8)."""
-    return _apply(errors_scalar, x, params, gains)
+    return _apply(_errors_into, x, params, gains)
+
+
+# The built-in in-loop laws.
+
+@njit(cache=True)
+def _hold(t, x, u_ext, p, u):
+    """u = u_ext (held over the step)."""
+    for i in range(u.shape[0]):
+        u[i] = u_ext[i]
+
+
+@njit(cache=True)
+def _square_wave(t, x, u_ext, p, u):
+    """u = ±p[0], +p[0] for the first half of each period p[1] (Example 1's input)."""
+    u[0] = p[0] if (t % p[1]) < 0.5 * p[1] else -p[0]
+
+
+@njit(cache=True)
+def _backstepping(t, x, u_ext, p, u):
+    """Law (46) with plant constants p[:12] and gains p[12:15]."""
+    force_scalar(x, p[:12], p[12:15], u)
+
+
+HOLD = register_controller(ControllerSpec("hold", _hold))
+SQUARE_WAVE = register_controller(ControllerSpec("square_wave", _square_wave, n_inputs=1))
+BACKSTEPPING = register_controller(ControllerSpec("backstepping", _backstepping, n_states=8,
+                                                  n_inputs=2))
+
+
+@dataclass(frozen=True, eq=False)
+class Controller:
+    """A controller run inside the core at every step: a spec, its parameters, its feedback
+    ("true": the plant's state, "estimate": the observer's x̂)."""
+
+    spec: ControllerSpec = HOLD
+    params: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    feedback: str = "true"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.spec, ControllerSpec):
+            raise ValueError(f"spec must be a ControllerSpec, got {self.spec!r}")
+        if self.feedback not in ("true", "estimate"):
+            raise ValueError(f"feedback must be 'true' or 'estimate', got {self.feedback!r}")
+        p = np.array(self.params, dtype=float).reshape(-1)
+        if p.size == 0 or not np.all(np.isfinite(p)):
+            raise ValueError("params must be a non-empty finite vector")
+        object.__setattr__(self, "params", p)
+
+    @classmethod
+    def hold(cls) -> Controller:
+        return cls()
+
+    @classmethod
+    def square_wave(cls, amplitude: float = 1.0, period: float = 2.0) -> Controller:
+        if not (np.isfinite(period) and period > 0 and np.isfinite(amplitude)):
+            raise ValueError("square wave needs a finite amplitude and a period > 0")
+        return cls(SQUARE_WAVE, np.array([amplitude, period], dtype=float))
+
+    @classmethod
+    def backstepping(cls, params: HalfCarParams | None = None,
+                     gains: BacksteppingGains | None = None, feedback: str = "true"
+                     ) -> Controller:
+        g = gains or BacksteppingGains()
+        p = np.concatenate([(params or HalfCarParams()).to_array(), g.to_array()])
+        return cls(BACKSTEPPING, p, feedback)

@@ -17,8 +17,9 @@ is integrated in the loop-free form of eq. (40): ``I˙ = −σc₁θ − c₁ẽ
 ``θ = (I − c₂ẽ1ψ)/(1 + c₂σ)``.  Several subsystems (e.g. the half-car's four)
 are coupled through a common fuzzy input η̂ and rule grid; each has its own θ.
 
-The time integration lives in :mod:`afo_gym.sim` (jointly with the plant);
-:class:`AdaptiveFuzzyObserver` there steps the observer alone from (y, u).
+The corrective terms are rows of one table (:data:`KAPPAS`); :func:`kappa_value` evaluates
+them and :func:`kappa_solve` solves the scalar implicit stage e + cκ(e) = r of the IMEX
+integrator.  The time integration lives in :mod:`afo_gym.sim` (jointly with the plant).
 """
 
 from __future__ import annotations
@@ -31,82 +32,207 @@ from scipy.linalg import solve_continuous_lyapunov
 
 from afo_gym.fuzzy import FuzzyGrid
 
-__all__ = ["KAPPAS", "KAPPA_ALIASES", "ObserverConfig", "kappa", "kappa_id", "lyapunov_S",
-           "gain_vector", "SINH_ARG_MAX"]
-
-#: id → (alias, table type).  Order fixes the integer codes used by the core.
-KAPPAS: dict[str, tuple[str, str]] = {
-    "T1.1": ("high-gain", "high-gain"),
-    "T1.2": ("sliding-sign", "sliding, non-smooth"),
-    "T1.3": ("sliding-tanh", "sliding, smooth"),
-    "T1.4": ("sliding-sinh", "sliding, smooth"),
-    "T1.5": ("sliding-arctan", "sliding, smooth"),
-    "T1.6": ("sliding-sat", "sliding, smooth"),
-    "T1.7": ("sliding-fraction", "sliding, smooth"),
-    "T1.8": ("sliding-power", "sliding, non-smooth"),
-    "T2.1": ("pure-sign", "sliding, non-smooth"),
-    "T2.2": ("pure-tanh", "sliding, smooth"),
-    "T2.3": ("pure-sinh", "sliding, smooth"),
-    "T2.4": ("pure-arctan", "sliding, smooth"),
-    "T2.5": ("pure-sat", "sliding, smooth"),
-    "T2.6": ("pure-fraction", "sliding, smooth"),
-    "T2.7": ("pure-sqrt", "sliding, non-smooth"),
-}
-KAPPA_ALIASES: dict[str, str] = {alias: kid for kid, (alias, _) in KAPPAS.items()}
-_KAPPA_CODES = {kid: i for i, kid in enumerate(KAPPAS)}
+__all__ = ["KAPPAS", "KAPPA_ALIASES", "KappaVariant", "ObserverConfig", "kappa", "kappa_id",
+           "lyapunov_S", "gain_vector", "SINH_ARG_MAX"]
 
 #: |k_o ẽ1| is clipped to this before sinh (T1.4, T2.3): sinh(30) ≈ 5.3e12, never inf.
 SINH_ARG_MAX = 30.0
 
+# The shapes g of the corrective terms, κ(ẽ1) = base·ẽ1 + μ g(ẽ1): code and slope g'(0).
+_TERM_CODES = {"none": 0, "sign": 1, "tanh": 2, "sinh": 3, "arctan": 4, "sat": 5,
+               "fraction": 6, "power": 7}
+_TERM_SLOPES = {
+    "none": lambda mu, k_o, eps0, p: 0.0,
+    "sign": lambda mu, k_o, eps0, p: np.inf,
+    "tanh": lambda mu, k_o, eps0, p: mu * k_o,
+    "sinh": lambda mu, k_o, eps0, p: mu * k_o,
+    "arctan": lambda mu, k_o, eps0, p: mu * k_o,
+    "sat": lambda mu, k_o, eps0, p: mu,
+    "fraction": lambda mu, k_o, eps0, p: mu / eps0,
+    "power": lambda mu, k_o, eps0, p: np.inf if p < 1 else (mu if p == 1 else 0.0),
+}
+
+
+@dataclass(frozen=True)
+class KappaVariant:
+    """One corrective term of Tables 1–2: κ(ẽ1) = base·ẽ1 + μ·g(ẽ1).
+
+    ``term`` names g (sign, tanh(k_o·), sinh(k_o·), arctan(k_o·), sat, ·/(ε₀ + |·|),
+    |·|^p sign ·); ``exponent`` fixes p for the power term (T2.7: ½), None means the
+    observer's setting ``p``.
+    """
+
+    id: str
+    alias: str
+    kind: str  # "high-gain", "sliding, smooth" or "sliding, non-smooth"
+    base: int  # 1: Table 1 (ẽ1 + μ g), 0: Table 2 (μ g)
+    term: str
+    exponent: float | None = None
+
+    @property
+    def term_code(self) -> int:
+        return _TERM_CODES[self.term]
+
+    def exponent_for(self, p: float) -> float:
+        return p if self.exponent is None else self.exponent
+
+    def slope(self, mu: float, k_o: float, eps0: float, p: float) -> float:
+        """κ'(0): ``base`` + μ g'(0) (inf for the non-smooth terms)."""
+        return self.base + _TERM_SLOPES[self.term](mu, k_o, eps0, self.exponent_for(p))
+
+
+#: The 15 corrective terms (Tables 1 and 2), by id; the one place that defines them.
+KAPPAS: dict[str, KappaVariant] = {v.id: v for v in (
+    KappaVariant("T1.1", "high-gain", "high-gain", 1, "none"),
+    KappaVariant("T1.2", "sliding-sign", "sliding, non-smooth", 1, "sign"),
+    KappaVariant("T1.3", "sliding-tanh", "sliding, smooth", 1, "tanh"),
+    KappaVariant("T1.4", "sliding-sinh", "sliding, smooth", 1, "sinh"),
+    KappaVariant("T1.5", "sliding-arctan", "sliding, smooth", 1, "arctan"),
+    KappaVariant("T1.6", "sliding-sat", "sliding, smooth", 1, "sat"),
+    KappaVariant("T1.7", "sliding-fraction", "sliding, smooth", 1, "fraction"),
+    KappaVariant("T1.8", "sliding-power", "sliding, non-smooth", 1, "power"),
+    KappaVariant("T2.1", "pure-sign", "sliding, non-smooth", 0, "sign"),
+    KappaVariant("T2.2", "pure-tanh", "sliding, smooth", 0, "tanh"),
+    KappaVariant("T2.3", "pure-sinh", "sliding, smooth", 0, "sinh"),
+    KappaVariant("T2.4", "pure-arctan", "sliding, smooth", 0, "arctan"),
+    KappaVariant("T2.5", "pure-sat", "sliding, smooth", 0, "sat"),
+    KappaVariant("T2.6", "pure-fraction", "sliding, smooth", 0, "fraction"),
+    KappaVariant("T2.7", "pure-sqrt", "sliding, non-smooth", 0, "power", 0.5),
+)}
+KAPPA_ALIASES: dict[str, str] = {v.alias: v.id for v in KAPPAS.values()}
+
 
 def kappa_id(name: str) -> str:
     """Canonical id ("T1.5") of a κ given by id or alias ("sliding-arctan")."""
-    if name in KAPPAS:
-        return name
-    if name in KAPPA_ALIASES:
-        return KAPPA_ALIASES[name]
+    if isinstance(name, str):
+        if name in KAPPAS:
+            return name
+        if name in KAPPA_ALIASES:
+            return KAPPA_ALIASES[name]
     raise ValueError(f"kappa: unknown corrective term {name!r}; choose one of "
                      f"{list(KAPPAS)} or {list(KAPPA_ALIASES)}")
 
 
-@njit(cache=True)
-def kappa_scalar(code, e, mu, k_o, eps0, p):
-    """κ(ẽ1) of Tables 1–2 for the integer ``code`` (order of :data:`KAPPAS`)."""
-    sgn = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
-    if code == 0:
-        return e
-    base = e if code < 8 else 0.0
-    c = code if code < 8 else code - 7
-    if c == 1:
-        g = sgn
-    elif c == 2:
-        g = np.tanh(k_o * e)
-    elif c == 3:
-        g = np.sinh(min(max(k_o * e, -SINH_ARG_MAX), SINH_ARG_MAX))
-    elif c == 4:
-        g = np.arctan(k_o * e)
-    elif c == 5:
-        g = min(max(e, -1.0), 1.0)
-    elif c == 6:
-        g = e / (eps0 + abs(e))
-    elif code == 7:
-        g = abs(e) ** p * sgn
+@njit(cache=True, inline="always")
+def _shape(term, z, k_o, eps0, p):
+    """(g(z), g'(z)) of the term with code ``term`` at z ≥ 0 (g is odd; g'(0) of sign is 0)."""
+    if term == 1:  # sign
+        return (1.0 if z > 0.0 else 0.0), 0.0
+    if term == 2:  # tanh
+        th = np.tanh(k_o * z)
+        return th, k_o * (1.0 - th * th)
+    if term == 3:  # sinh, argument clipped at SINH_ARG_MAX
+        a = k_o * z
+        if a >= SINH_ARG_MAX:
+            return np.sinh(SINH_ARG_MAX), 0.0
+        return np.sinh(a), k_o * np.cosh(a)
+    if term == 4:  # arctan
+        a = k_o * z
+        return np.arctan(a), k_o / (1.0 + a * a)
+    if term == 5:  # sat
+        return (z, 1.0) if z < 1.0 else (1.0, 0.0)
+    if term == 6:  # fraction
+        d = eps0 + z
+        return z / d, eps0 / (d * d)
+    if term == 7:  # power
+        if z == 0.0:
+            return 0.0, (np.inf if p < 1.0 else (1.0 if p == 1.0 else 0.0))
+        zp = z ** p
+        return zp, p * zp / z
+    return 0.0, 0.0
+
+
+@njit(cache=True, inline="always")
+def kappa_value(base, term, e, mu, k_o, eps0, p):
+    """κ(ẽ1) = base·ẽ1 + μ g(ẽ1) of the term with code ``term`` (:class:`KappaVariant`)."""
+    if e > 0.0:
+        return base * e + mu * _shape(term, e, k_o, eps0, p)[0]
+    if e < 0.0:
+        return base * e - mu * _shape(term, -e, k_o, eps0, p)[0]
+    return 0.0
+
+
+#: Newton iterations of :func:`kappa_solve` before a solve counts as failed.
+SOLVE_MAX_ITER = 60
+
+
+@njit(cache=True, inline="always")
+def kappa_solve(base, term, r, c, mu, k_o, eps0, p):
+    """(e, κ, converged): the solution of e + c κ(e) = r for c ≥ 0 (the implicit stage).
+
+    e ↦ e + c κ(e) is increasing, so the solution is unique, has the sign of r and
+    |e| ≤ |r|.  Closed forms for the piecewise-linear and fraction terms (for sign, the
+    implicit discretisation of sliding modes: e = 0 and κ = r/c when |r| ≤ cμ); Newton,
+    started on the side of the root where it converges monotonically and kept inside the
+    bracket, for tanh, sinh, arctan and powers.  ``c == 0`` returns (r, κ(r), True).
+    """
+    if c == 0.0:
+        return r, kappa_value(base, term, r, mu, k_o, eps0, p), True
+    s = 1.0 if r > 0.0 else (-1.0 if r < 0.0 else 0.0)
+    ar = abs(r)
+    a = 1.0 + c * base  # a z + m g(z) = |r| with z = |e|
+    m = c * mu
+    ok = True
+    if term == 0:
+        z = ar / a
+    elif term == 1:
+        if ar <= m:
+            return 0.0, r / c, True
+        z = (ar - m) / a
+    elif term == 5:
+        z = ar / (a + m) if ar <= a + m else (ar - m) / a
+    elif term == 6:  # a z² + (a ε₀ + m − |r|) z − |r| ε₀ = 0, the stable root
+        bq = a * eps0 + m - ar
+        disc = np.sqrt(bq * bq + 4.0 * a * ar * eps0)
+        z = 2.0 * ar * eps0 / (bq + disc) if bq >= 0.0 else (disc - bq) / (2.0 * a)
     else:
-        g = abs(e) ** 0.5 * sgn
-    return base + mu * g
+        lo, hi = 0.0, ar / a
+        g0 = _shape(term, 0.0, k_o, eps0, p)[1]
+        z = ar / (a + m * g0) if np.isfinite(g0) else hi  # the linearised root
+        if term == 2 or term == 4:  # concave g: start left of the root
+            gmax = 1.0 if term == 2 else 0.5 * np.pi
+            z = max(z, (ar - m * gmax) / a)
+        z = min(max(z, lo), hi)
+        ok = False
+        for _ in range(SOLVE_MAX_ITER):
+            g, dg = _shape(term, z, k_o, eps0, p)
+            phi = a * z + m * g - ar
+            if phi == 0.0:
+                ok = True
+                break
+            if phi < 0.0:
+                lo = z
+            else:
+                hi = z
+            step = phi / (a + m * dg)
+            nz = z - step
+            if not (lo < nz < hi):  # outside the bracket (or no slope): bisect
+                nz = 0.5 * (lo + hi)
+            if abs(nz - z) <= 4e-16 * max(nz, 1e-300) or hi - lo <= 4e-16 * hi:
+                z = nz
+                ok = True
+                break
+            z = nz
+    e = s * z
+    return e, kappa_value(base, term, e, mu, k_o, eps0, p), ok
 
 
 def kappa(name: str, e: np.ndarray, mu: float = 1.0, k_o: float = 1000.0,
           eps0: float = 0.1, p: float = 0.5) -> np.ndarray:
     """κ(ẽ1) of Tables 1–2 evaluated elementwise (``name`` is an id or alias)."""
-    code = _KAPPA_CODES[kappa_id(name)]
+    v = KAPPAS[kappa_id(name)]
     e = np.asarray(e, dtype=float)
     if not np.all(np.isfinite(e)):
         raise ValueError("e must be finite")
+    return _kappa_many(v.base, v.term_code, e.reshape(-1), mu, k_o, eps0,
+                       v.exponent_for(p)).reshape(e.shape)
+
+
+@njit(cache=True)
+def _kappa_many(base, term, e, mu, k_o, eps0, p):
     out = np.empty_like(e)
-    flat_e, flat_o = e.reshape(-1), out.reshape(-1)
-    for i in range(flat_e.size):
-        flat_o[i] = kappa_scalar(code, flat_e[i], mu, k_o, eps0, p)
+    for i in range(e.shape[0]):
+        out[i] = kappa_value(base, term, e[i], mu, k_o, eps0, p)
     return out
 
 
@@ -240,20 +366,13 @@ class ObserverConfig:
         return chain_starts(self.orders)
 
     @property
-    def kappa_code(self) -> int:
-        return _KAPPA_CODES[self.kappa]
+    def variant(self) -> KappaVariant:
+        """The row of :data:`KAPPAS` of this observer's corrective term."""
+        return KAPPAS[self.kappa]
 
     def corrective_slope(self) -> float:
         """κ'(0), the slope of the corrective term at ẽ1 = 0 (inf for the non-smooth ones)."""
-        mu, k_o, eps0 = self.mu, self.k_o, self.eps0
-        table1 = self.kappa.startswith("T1")
-        base = 1.0 if table1 else 0.0
-        slope = {"T1.1": 0.0, "T1.2": np.inf, "T1.3": mu * k_o, "T1.4": mu * k_o,
-                 "T1.5": mu * k_o, "T1.6": mu, "T1.7": mu / eps0,
-                 "T1.8": np.inf if self.p < 1 else (mu if self.p == 1 else 0.0),
-                 "T2.1": np.inf, "T2.2": mu * k_o, "T2.3": mu * k_o, "T2.4": mu * k_o,
-                 "T2.5": mu, "T2.6": mu / eps0, "T2.7": np.inf}[self.kappa]
-        return base + slope
+        return self.variant.slope(self.mu, self.k_o, self.eps0, self.p)
 
     def stable_step(self) -> float:
         """A step that keeps explicit RK4 stable on the linearised error dynamics.
@@ -261,7 +380,7 @@ class ObserverConfig:
         The corrective term contributes an eigenvalue ≈ −L_1 κ'(0) (L_1 = n·k, the first
         gain); RK4's real stability limit is |λ dt| < 2.78, so this returns 2 / (L_1 κ'(0)).
         Non-smooth terms (sign, powers < 1) have no such step: they chatter by design
-        (``inf`` is returned).  See shared/spec/MODEL.md §7.
+        (``inf`` is returned).  See docs/model.md §7.
         """
         stiffness = max(self.orders) * self.k * self.corrective_slope()
         return 2.0 / stiffness if np.isfinite(stiffness) else np.inf

@@ -1,4 +1,4 @@
-"""The paper's two simulation studies with its constants (shared/spec/MODEL.md §5–6).
+"""The paper's two simulation studies with its constants (docs/model.md §5–6).
 
 Defaults the paper does not give, configurable here:
 - Example 1, μ of the arctan corrective term: :data:`EXAMPLE1_MU`.
@@ -15,57 +15,28 @@ from typing import Any
 
 import numpy as np
 
-from afo_gym.control import BacksteppingGains
-from afo_gym.fuzzy import FuzzyGrid, Gaussian, Sigmoid, SmoothPartition, TriangularPartition
+from afo_gym.control import BacksteppingGains, Controller
 from afo_gym.observer import ObserverConfig
+from afo_gym.plants import half_car, mass_spring_damper
 from afo_gym.plants.half_car import HalfCarParams
 from afo_gym.plants.mass_spring_damper import MassSpringDamperParams
 from afo_gym.roads import BumpRoad
-from afo_gym.sim import Controller, PlantModel, Simulator, sensor_noise
+from afo_gym.sim import Simulator, sensor_noise
 
 __all__ = ["SimulationResult", "simulate_example1", "simulate_example2", "example1_observer",
            "example2_observer", "EXAMPLE1_MU", "EXAMPLE2_RANGES", "EXAMPLE2_NOISE_STD"]
 
 #: μ of Example 1 (not given in the paper; the project's default).
-EXAMPLE1_MU = 1.0
+EXAMPLE1_MU = mass_spring_damper.OBSERVER_MU
 #: Universes of the three triangles on each fuzzy input of Example 2 (x̂1 … x̂8).
-EXAMPLE2_RANGES = ((-0.04, 0.04), (-0.4, 0.4), (-0.04, 0.04), (-0.4, 0.4),
-                   (-0.2, 0.12), (-1.5, 1.5), (-0.2, 0.12), (-1.5, 1.5))
+EXAMPLE2_RANGES = half_car.OBSERVER_RANGES
 #: Measurement-noise standard deviation of Example 2's noisy case (m, rad).
 EXAMPLE2_NOISE_STD = 1e-3
 
 _OBSERVER_KEYS = set(ObserverConfig.design_names())
-
-
-def example1_grid() -> FuzzyGrid:
-    """Five membership functions A1…A5 on each of η̂ = [x̂1, x̂2, u] (125 rules)."""
-    mfs = (Sigmoid(-0.75, -18.38), Gaussian(-0.5, 0.09), Gaussian(0.0, 0.09),
-           Gaussian(0.5, 0.09), Sigmoid(0.75, 18.38))
-    return FuzzyGrid((SmoothPartition(mfs),) * 3)
-
-
-def example1_observer(**overrides: Any) -> ObserverConfig:
-    """Observer (42): arctan sliding term T1.5, c₁ = 8, c₂ = 120, σ = 0.3, k_o = 1000, k = 2."""
-    base = ObserverConfig(orders=(2,), grid=example1_grid(), eta_index=(0, 1, 2),
-                          kappa="T1.5", k=2.0, mu=EXAMPLE1_MU, k_o=1000.0, c1=8.0, c2=120.0,
-                          sigma=0.3)
-    return base.replace(**overrides)
-
-
-def example2_grid(ranges: tuple[tuple[float, float], ...] = EXAMPLE2_RANGES) -> FuzzyGrid:
-    """Three uniform triangles on each of the eight estimates (6561 rules)."""
-    if len(ranges) != 8:
-        raise ValueError(f"ranges must give 8 (lo, hi) pairs, got {len(ranges)}")
-    return FuzzyGrid(tuple(TriangularPartition.uniform(lo, hi, 3) for lo, hi in ranges))
-
-
-def example2_observer(ranges: tuple[tuple[float, float], ...] = EXAMPLE2_RANGES,
-                      **overrides: Any) -> ObserverConfig:
-    """Observer (47): four high-gain (T1.1) subsystems, c₁ = c₂ = 50, σ = 0.1, k = 15."""
-    base = ObserverConfig(orders=(2, 2, 2, 2), grid=example2_grid(ranges),
-                          eta_index=tuple(range(8)), kappa="T1.1", k=15.0, c1=50.0, c2=50.0,
-                          sigma=0.1)
-    return base.replace(**overrides)
+#: Observer (42) of Example 1 and (47) of Example 2: the plants' default designs.
+example1_observer = mass_spring_damper.default_observer
+example2_observer = half_car.default_observer
 
 
 @dataclass
@@ -153,8 +124,8 @@ def simulate_example1(**overrides: Any) -> SimulationResult:
     record_every = _record_every(kw, 10)
     n = _n_steps(t_final, dt)
     obs = example1_observer(**obs_kw)
-    plant = PlantModel.mass_spring_damper(_typed(kw, "params", MassSpringDamperParams))
-    sim = Simulator(plant, obs, n=1, dt=dt, method=kw.get("method", "rk4"))
+    sim = Simulator(mass_spring_damper.SPEC, obs, n=1, dt=dt, method=kw.get("method", "rk4"),
+                    params=_typed(kw, "params", MassSpringDamperParams))
     ctrl = Controller.square_wave(1.0, 2.0)
     sim.reset(kw.get("x0", [0.5, 0.0]), kw.get("x_hat0", [1.0, 4.0]), u0=[1.0])
     settings = dict(kw, example=1, t_final=t_final, dt=dt, observer=obs)
@@ -183,8 +154,8 @@ def simulate_example2(controller: str = "passive", feedback: str = "true",
     n = _n_steps(t_final, dt)
     obs = example2_observer(kw.get("ranges", EXAMPLE2_RANGES), **obs_kw)
     params = _typed(kw, "params", HalfCarParams)
-    sim = Simulator(PlantModel.half_car(params), obs, n=1, dt=dt,
-                    method=kw.get("method", "rk4"))
+    sim = Simulator(half_car.SPEC, obs, n=1, dt=dt, method=kw.get("method", "rk4"),
+                    params=params)
     road = BumpRoad(amplitude=kw.get("road_amplitude", 0.05)).sample(
         np.arange(2 * n + 3) * (dt / 2))
     sim.reset(np.zeros(8), np.zeros(8), road=road[None])

@@ -17,13 +17,17 @@ Metric definitions (half-car; every RMS is over the control steps of the episode
 * ``est_err_<state>``: RMS of x̂ − x per state (the observer's, or the controller's own
   ``estimate`` when it has one, e.g. :class:`agents.estimators.EKFController`);
   ``rms_estimation_error`` = sqrt(mean_i (est_err_i / s_i)²), dimensionless, with the
-  per-state scales s of :data:`ERROR_SCALES` (1.0 ≈ an error as large as the signal).
+  per-state scales s of the task's ``error_scales`` (1.0 ≈ an error as large as the signal).
 * ``terminated``, ``diverged`` (observer), ``length`` (control steps), ``duration`` (s),
   ``return``: the sum of the env's rewards (termination penalty included).
 
 Mass–spring–damper: ``rms_regulation_error`` (x1 − r, m), ``peak_regulation_error``,
 ``control_effort`` (N² s), per-state and ``rms_estimation_error`` (scales 1 m, 1 m/s).
-A diverged episode's record is cut before its first non-finite sample.
+Any other task: what its :meth:`~afo_gym.envs.batch.Task.episode_metrics` returns.
+
+The harness asks the task for everything plant-specific: the signals to record
+(``metric_signals``), the state names, the error scales and the metrics.  A diverged
+episode's record is cut before its first non-finite sample.
 """
 
 from __future__ import annotations
@@ -36,26 +40,11 @@ import gymnasium as gym
 import numpy as np
 
 import afo_gym  # noqa: F401  (registers the envs)
-from afo_gym.envs.half_car import HalfCarTask
-from afo_gym.metrics import dynamic_tire_load_ratio, peak, rms, weighted_rms
-from afo_gym.plants import half_car
+from afo_gym.envs.batch import Task
+from afo_gym.metrics import rms
 from agents.classic import BacksteppingController, PassiveController
 from agents.estimators import EKFController
 
-G = 9.81
-#: Per-state scales of ``rms_estimation_error``: about the RMS of each state of the passive
-#: half-car on the paper's bump (1 cm, 0.1 m/s, 0.01 rad, 0.1 rad/s, 1 cm, 0.25 m/s, ...).
-ERROR_SCALES = {
-    "half_car": np.array([0.01, 0.1, 0.01, 0.1, 0.01, 0.25, 0.01, 0.25]),
-    "mass_spring_damper": np.array([1.0, 1.0]),
-}
-STATE_NAMES = {"half_car": half_car.STATE_NAMES, "mass_spring_damper": ("x1", "x2")}
-_KEYS = {
-    "half_car": ("state", "heave_acc", "pitch_acc", "suspension_travel", "tire_deflection",
-                 "force", "estimation_error", "observer_diverged", "reward"),
-    "mass_spring_damper": ("state", "reference", "force", "estimation_error",
-                           "observer_diverged", "reward"),
-}
 ControllerFactory = Callable[[Any], Any]
 
 _ROAD = dict(road="bump", noise_std=0.0, sprung_mass_scale=1.0, init_state_std=0.0)
@@ -75,11 +64,14 @@ class Record:
     """One episode: per-step signals (first axis = control step) and how it ended."""
 
     seed: int
-    plant: str  # "half_car" or "mass_spring_damper"
+    task: Task  # what the episode ran (plant, metrics, error scales)
     control_period: float
     signals: dict[str, np.ndarray]
     terminated: bool
-    params: Any  # the nominal plant parameters
+
+    @property
+    def plant(self) -> str:
+        return self.task.plant.name
 
     @property
     def length(self) -> int:
@@ -121,8 +113,7 @@ def _rollout_batch(env_id: str, env_kwargs: dict[str, Any], factory: ControllerF
     env = gym.make_vec(env_id, num_envs=len(seeds), vectorization_mode="vector_entry_point",
                        **env_kwargs, **extra)
     base = env.unwrapped
-    plant = "half_car" if isinstance(base.task, HalfCarTask) else "mass_spring_damper"
-    keys = _KEYS[plant]
+    keys = base.task.metric_signals
     n = len(seeds)
     controller = factory(env)
     obs, _ = env.reset(seed=seeds)
@@ -146,9 +137,9 @@ def _rollout_batch(env_id: str, env_kwargs: dict[str, Any], factory: ControllerF
         alive &= ~done
     env.close()
     stacked = {k: np.stack(v, axis=1) for k, v in steps.items()}
-    return [Record(seed=s, plant=plant, control_period=base.task.settings.control_period,
+    return [Record(seed=s, task=base.task, control_period=base.task.settings.control_period,
                    signals={k: v[i, :length[i]] for k, v in stacked.items()},
-                   terminated=bool(terminated[i]), params=base.nominal_params)
+                   terminated=bool(terminated[i]))
             for i, s in enumerate(seeds)]
 
 
@@ -170,49 +161,16 @@ def episode_metrics(record: Record) -> dict[str, Any]:
                            "diverged": bool(sig["observer_diverged"].any()),
                            "return": float(np.sum(sig["reward"]))}
     end = _finite_prefix(sig)
-    names = STATE_NAMES[record.plant]
-    values = (_half_car if record.plant == "half_car" else _mass_spring_damper)(
-        record, {k: v[:end] for k, v in sig.items()}) if end else {}
-    err = values.pop("est_err", np.full(len(names), np.nan))
-    out.update(values)
+    task = record.task
+    names = task.plant.state_names
+    err = np.full(len(names), np.nan)
+    if end:
+        finite = {k: v[:end] for k, v in sig.items()}
+        out.update(task.episode_metrics(finite, record.control_period))
+        err = rms(finite["estimation_error"])
     out.update({f"est_err_{name}": float(e) for name, e in zip(names, err, strict=True)})
-    out["rms_estimation_error"] = float(np.sqrt(np.mean((err / ERROR_SCALES[record.plant])
-                                                        ** 2)))
+    out["rms_estimation_error"] = float(np.sqrt(np.mean((err / task.error_scales) ** 2)))
     return out
-
-
-def _half_car(record: Record, s: dict[str, np.ndarray]) -> dict[str, Any]:
-    p, dt = record.params, record.control_period
-    x, u = s["state"], s["force"]
-    corner = np.stack([x[:, 1] - p.a * x[:, 3] * np.cos(x[:, 2]),
-                       x[:, 1] + p.b * x[:, 3] * np.cos(x[:, 2])], axis=1)
-    v_rel = corner - x[:, [5, 7]]
-    static = np.array([p.m_s * p.b / (p.a + p.b) + p.m_uf, p.m_s * p.a / (p.a + p.b) + p.m_ur])
-    dtl = dynamic_tire_load_ratio(s["tire_deflection"] * np.array([p.K_tf, p.K_tr]),
-                                  static * G)
-    return {
-        "rms_heave_acc": float(rms(s["heave_acc"])),
-        "peak_heave_acc": float(peak(s["heave_acc"])),
-        "wk_rms_heave_acc": weighted_rms(s["heave_acc"], 1.0 / dt),
-        "rms_pitch_acc": float(rms(s["pitch_acc"])),
-        "rms_travel": float(rms(s["suspension_travel"], axis=None)),
-        "max_travel": float(peak(s["suspension_travel"], axis=None)),
-        "dtl_front": float(dtl[0]),
-        "dtl_rear": float(dtl[1]),
-        "control_effort": float(np.sum(u**2) * dt),
-        "control_energy": float(np.sum(np.abs(u * v_rel)) * dt),
-        "est_err": rms(s["estimation_error"]),
-    }
-
-
-def _mass_spring_damper(record: Record, s: dict[str, np.ndarray]) -> dict[str, Any]:
-    e = s["state"][:, 0] - s["reference"][:, 0]
-    return {
-        "rms_regulation_error": float(rms(e)),
-        "peak_regulation_error": float(peak(e)),
-        "control_effort": float(np.sum(s["force"] ** 2) * record.control_period),
-        "est_err": rms(s["estimation_error"]),
-    }
 
 
 def evaluate(env_id: str, env_kwargs: dict[str, Any], controller_factory: ControllerFactory,

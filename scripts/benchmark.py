@@ -320,7 +320,7 @@ def summarize(rows: list[dict[str, Any]], command: str, wall: float, workers: in
         stable = [s for s in scenarios if (o, s) not in unstable]
         pas = [r for s in scenarios for r in by[("passive", o, s)]]
         est = [r for s in stable for r in by[("backstepping-est", o, s)]]
-        body.append([o, KAPPAS[o][0] if o in KAPPAS else _LABELS[o],
+        body.append([o, KAPPAS[o].alias if o in KAPPAS else _LABELS[o],
                      f"{len(stable)}/{len(scenarios)}",
                      _fmt(_mean(pas, "rms_estimation_error")),
                      _fmt(_mean(est, "rms_estimation_error")),

@@ -7,10 +7,10 @@ import pytest
 
 from afo_gym.ekf import EKFSettings, HalfCarEKF, _jacobian
 from afo_gym.paper import example2_observer
-from afo_gym.plants import half_car
+from afo_gym.plants import HALF_CAR, half_car
 from afo_gym.plants.half_car import HalfCarParams
 from afo_gym.roads import BumpRoad, ISO8608Road
-from afo_gym.sim import PlantModel, Simulator, sensor_noise
+from afo_gym.sim import Simulator, sensor_noise
 
 DT, HOLD = 1e-3, 5  # plant step and steps per control period
 CTRL_DT = DT * HOLD
@@ -27,7 +27,7 @@ def _simulate(road: np.ndarray, x0: np.ndarray, x_hat0: np.ndarray, t_final: flo
               params: HalfCarParams | None = None) -> dict[str, np.ndarray]:
     """True plant + fuzzy observer (Simulator, 1 ms RK4) and the EKF fed every 5 ms."""
     n = int(round(t_final / DT))
-    sim = Simulator(PlantModel.half_car(params), example2_observer(), n=1, dt=DT)
+    sim = Simulator(HALF_CAR, example2_observer(), n=1, dt=DT, params=params)
     sim.reset(x0, x_hat0, road=road[None])
     noise = sensor_noise(np.random.default_rng(seed), n + HOLD, 1, 4, noise_std, DT)
     ekf = HalfCarEKF(settings)

@@ -16,7 +16,9 @@ from afo_gym.fuzzy import (
     kron_weights,
     psi_dot,
 )
-from afo_gym.paper import EXAMPLE2_RANGES, example1_grid, example2_grid
+from afo_gym.paper import EXAMPLE2_RANGES
+from afo_gym.plants.half_car import observer_grid as example2_grid
+from afo_gym.plants.mass_spring_damper import observer_grid as example1_grid
 
 GRIDS = {"ex1_smooth": example1_grid, "ex2_triangular": example2_grid}
 

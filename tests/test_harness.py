@@ -6,12 +6,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from afo_gym.envs.half_car import G, HalfCarTask
 from afo_gym.metrics import weighted_rms
 from agents.classic import BacksteppingController
 from agents.estimators import EKFController
 from agents.harness import (
-    ERROR_SCALES,
-    G,
     backstepping,
     episode_metrics,
     evaluate,
@@ -21,6 +20,7 @@ from agents.harness import (
 )
 
 HC, MSD = "AFO-HalfCar-v0", "AFO-MassSpringDamper-v0"
+HALF_CAR_SCALES = HalfCarTask.error_scales
 ISO = dict(road="iso8608", road_class="C", speed=20.0, noise_std=1e-3)
 
 
@@ -69,7 +69,7 @@ def test_metrics_equal_hand_computations_on_a_short_episode():
     err = np.sqrt(np.mean(ref["estimation_error"] ** 2, axis=0))
     assert m["est_err_z_uf_dot"] == pytest.approx(err[5])
     assert m["rms_estimation_error"] == pytest.approx(
-        np.sqrt(np.mean((err / ERROR_SCALES["half_car"]) ** 2)))
+        np.sqrt(np.mean((err / HALF_CAR_SCALES) ** 2)))
 
 
 def test_mass_spring_damper_metrics():
@@ -97,9 +97,9 @@ def test_ekf_controller_error_is_bounded_and_far_below_the_initial_error():
     kw = dict(observe="measurement", init_state_std=2.0)
     rec = rollout(HC, kw, with_ekf(backstepping), [0])[0]
     assert rec.length == 1000 and not rec.terminated
-    err = np.abs(rec.signals["estimation_error"]) / ERROR_SCALES["half_car"]
+    err = np.abs(rec.signals["estimation_error"]) / HALF_CAR_SCALES
     x0 = gym.make(HC, **kw).reset(seed=0)[1]["state"]  # x̂(0) = 0: the initial error is -x(0)
-    initial = (np.abs(x0) / ERROR_SCALES["half_car"]).max()
+    initial = (np.abs(x0) / HALF_CAR_SCALES).max()
     assert initial > 1.0
     assert np.isfinite(err).all() and err.max() < 2.0 * initial  # bounded, bumps included
     # after the transient (0.1 s), away from the bumps' own transients (0.5 s and 3 s)

@@ -138,7 +138,7 @@ def test_kappa_values_and_aliases(kid):
     out = kappa(kid, xi, mu=mu, k_o=k_o, eps0=eps0, p=p)
     np.testing.assert_allclose(out, expected, rtol=1e-12, atol=1e-300)
     np.testing.assert_allclose(out, -out[::-1])
-    alias = KAPPAS[kid][0]
+    alias = KAPPAS[kid].alias
     assert KAPPA_ALIASES[alias] == kid
     np.testing.assert_array_equal(kappa(alias, xi, mu=mu, k_o=k_o, eps0=eps0, p=p), out)
 

@@ -4,18 +4,14 @@ import numpy as np
 import pytest
 
 from afo_gym._reference import DenseReference
+from afo_gym.control import Controller
 from afo_gym.paper import example1_observer, example2_observer
+from afo_gym.plants import HALF_CAR, MASS_SPRING_DAMPER
 from afo_gym.roads import BumpRoad
-from afo_gym.sim import (
-    OBSERVER_DIVERGED,
-    OK,
-    PARALLEL_MIN_BATCH,
-    PLANT_DIVERGED,
-    Controller,
-    PlantModel,
-    Simulator,
-    sensor_noise,
-)
+from afo_gym.sim import PARALLEL_MIN_BATCH, Simulator, Status, sensor_noise
+
+OK, OBSERVER_DIVERGED, PLANT_DIVERGED = Status.OK, Status.OBSERVER_DIVERGED, \
+    Status.PLANT_DIVERGED
 
 FIELDS = ("t", "x", "x_hat", "u", "f_hat", "f", "theta_norm")
 
@@ -23,12 +19,12 @@ FIELDS = ("t", "x", "x_hat", "u", "f_hat", "f", "theta_norm")
 def _setup(example: int, n: int, dt: float, rng: np.random.Generator):
     """Plant, controller, initial states (x̂0 ≠ x0 so that θ adapts), road on the dt/2 grid."""
     if example == 1:
-        return (PlantModel.mass_spring_damper(), Controller.square_wave(1.0, 2.0),
+        return (MASS_SPRING_DAMPER, Controller.square_wave(1.0, 2.0),
                 np.array([0.5, 0.0]), np.array([1.0, 4.0]), None, np.array([1.0]))
     road = BumpRoad(amplitude=0.03, front_start=0.02, rear_start=0.08, duration=0.05).sample(
         np.arange(2 * n + 3) * (dt / 2))
     x0 = rng.normal(size=8) * 0.01
-    return (PlantModel.half_car(), Controller.backstepping(feedback="estimate"), x0,
+    return (HALF_CAR, Controller.backstepping(feedback="estimate"), x0,
             x0 + rng.normal(size=8) * 0.01, road, None)
 
 
@@ -96,11 +92,11 @@ def test_batch_equals_single_runs(size):
         np.arange(2 * n + 3) * dt / 2) for a in np.linspace(0.0, 0.05, size)])
     noise = sensor_noise(rng, n, size, 4, 1e-3, dt)
     ctrl = Controller.backstepping(feedback="estimate")
-    batch = Simulator(PlantModel.half_car(), obs, size, dt)
+    batch = Simulator(HALF_CAR, obs, size, dt)
     batch.reset(x0, xh0, road=road)
     rec = batch.advance(n, controller=ctrl, noise=noise, record_every=7)
     for i in range(size):
-        one = Simulator(PlantModel.half_car(), obs, 1, dt)
+        one = Simulator(HALF_CAR, obs, 1, dt)
         one.reset(x0[i], xh0[i], road=road[i:i + 1])
         single = one.advance(n, controller=ctrl, noise=noise[:, i:i + 1], record_every=7)
         for name in FIELDS:
@@ -111,8 +107,8 @@ def test_batch_equals_single_runs(size):
 
 def test_split_advance_equals_one_advance():
     obs = example1_observer()
-    whole = Simulator(PlantModel.mass_spring_damper(), obs, 1, 1e-4)
-    parts = Simulator(PlantModel.mass_spring_damper(), obs, 1, 1e-4)
+    whole = Simulator(MASS_SPRING_DAMPER, obs, 1, 1e-4)
+    parts = Simulator(MASS_SPRING_DAMPER, obs, 1, 1e-4)
     for s in (whole, parts):
         s.reset([0.5, 0.0], [1.0, 4.0], u0=[1.0])
     whole.advance(3000, controller=Controller.square_wave())
@@ -126,7 +122,7 @@ def test_diverging_observer_is_flagged_and_contained():
     """|1 − k dt| = 9 per Euler step: element 1, started with an estimation error, diverges;
     element 0 starts exact on a flat road and stays at rest."""
     obs = example2_observer(k=1e4)
-    sim = Simulator(PlantModel.half_car(), obs, 2, 1e-3, "euler")
+    sim = Simulator(HALF_CAR, obs, 2, 1e-3, "euler")
     sim.reset(np.zeros((2, 8)), np.stack([np.zeros(8), np.full(8, 0.01)]))
     sim.advance(200)
     assert sim.status[1] == OBSERVER_DIVERGED and sim.status[0] == OK
@@ -142,7 +138,7 @@ def test_diverging_observer_is_flagged_and_contained():
 def test_sinh_with_huge_mu_is_flagged_without_nan():
     """T2.3 with μ = 1e6: the clipped sinh term throws x̂ past the divergence bound."""
     obs = example1_observer(kappa="T2.3", mu=1e6)
-    sim = Simulator(PlantModel.mass_spring_damper(), obs, 1, 1e-4)
+    sim = Simulator(MASS_SPRING_DAMPER, obs, 1, 1e-4)
     sim.reset([0.5, 0.0], [1.0, 4.0], u0=[1.0])
     rec = sim.advance(200, controller=Controller.square_wave(), record_every=1)
     assert sim.status[0] == OBSERVER_DIVERGED
@@ -154,7 +150,7 @@ def test_sinh_with_huge_mu_is_flagged_without_nan():
 def test_diverging_plant_is_flagged():
     """Euler with a large step on the cubic spring of eq. (41) overflows the plant."""
     obs = example1_observer(divergence_bound=np.finfo(float).max, kappa="T1.1")
-    sim = Simulator(PlantModel.mass_spring_damper(), obs, 1, 0.5, "euler")
+    sim = Simulator(MASS_SPRING_DAMPER, obs, 1, 0.5, "euler")
     sim.reset([50.0, 0.0], [50.0, 0.0], u0=[0.0])
     sim.advance(50)
     assert sim.status[0] == PLANT_DIVERGED
@@ -174,7 +170,7 @@ def test_sensor_noise_is_held_and_seeded():
 
 
 def _hc_sim(**kw):
-    return Simulator(PlantModel.half_car(), example2_observer(), **kw)
+    return Simulator(HALF_CAR, example2_observer(), **kw)
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -187,9 +183,9 @@ def test_simulator_rejects_bad_construction(kwargs, match):
 
 def test_simulator_rejects_mismatched_observer():
     with pytest.raises(ValueError, match="orders"):
-        Simulator(PlantModel.mass_spring_damper(), example2_observer())
+        Simulator(MASS_SPRING_DAMPER, example2_observer())
     with pytest.raises(ValueError, match="eta_index"):
-        Simulator(PlantModel.half_car(), example2_observer().replace(eta_index=(0,) * 7 + (10,)))
+        Simulator(HALF_CAR, example2_observer().replace(eta_index=(0,) * 7 + (10,)))
 
 
 def test_simulator_rejects_bad_reset_and_advance():
@@ -211,8 +207,8 @@ def test_simulator_rejects_bad_reset_and_advance():
         sim.advance(5, noise=np.full((5, 2, 4), np.nan))
     with pytest.raises(ValueError, match="u"):
         sim.advance(5, u=np.zeros(3))
-    msd = Simulator(PlantModel.mass_spring_damper(), example1_observer())
-    with pytest.raises(ValueError, match="half-car"):
+    msd = Simulator(MASS_SPRING_DAMPER, example1_observer())
+    with pytest.raises(ValueError, match="backstepping.*8 states"):
         msd.advance(1, controller=Controller.backstepping())
 
 

@@ -1,4 +1,9 @@
-"""The Gymnasium side shared by the single envs: spaces, reset/step, rendering."""
+"""The Gymnasium side shared by the single envs: spaces, reset/step, rendering.
+
+:class:`AFOEnv` is generic: a subclass names its settings dataclass and its :class:`Task`
+(and documents them); the native vector env (:mod:`afo_gym.envs.vector`) takes the same
+class.
+"""
 
 from __future__ import annotations
 

@@ -1,37 +1,60 @@
 """The batched episode core shared by the single envs and the vector envs.
 
-An :class:`EpisodeBatch` owns one :class:`afo_gym.sim.Simulator` of ``n``
-elements, one random generator per element (so element i of a vector env seeded
-with s behaves exactly like a single env seeded with s + i), and the episode
-logic of a :class:`Task`: initial conditions, road/reference, reward, envelope,
-observation.  The single env is a batch of one.
+An :class:`EpisodeBatch` owns one :class:`afo_gym.sim.Simulator` of ``n`` elements, one
+random generator per element (so element i of a vector env seeded with s behaves exactly like
+a single env seeded with s + i), and the episode logic of a :class:`Task`: initial conditions,
+exogenous input, reward, envelope, observation.  The single env is a batch of one.
+
+A control step is ONE compiled call (:func:`_step_range`): the actions are clipped and
+scaled, the simulator's core integrates the substeps, the task's reward kernel fills its
+``info`` columns, and the common columns, termination flags and observations follow.  The
+task's kernel is a plug-in like a plant's (:mod:`afo_gym.plugins`): a :class:`Task` subclass
+names it in its ``kernel`` attribute,
+
+    kernel(t, x, u, w, p, action, tp, ref, out)
+
+with t the time at the end of the control period, x the true state, u the applied input, w
+the exogenous input now, p the plant's parameters, action the clipped normalised action, tp
+the task's parameter vector (:attr:`Task.params`); it writes the reference state ``ref``
+(observations are x̂ − ref; zeros for regulation) and the task's columns ``out`` (its
+``columns``, which hold "reward" and "envelope", 1.0 where the plant left its envelope).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, ClassVar
 
+import numba
 import numpy as np
 from gymnasium.utils import seeding
-from numba import njit
+from numba import njit, prange
+from numba.extending import overload
 
+from afo_gym import plugins
 from afo_gym._checks import check_choice, check_number
+from afo_gym.control import Controller
+from afo_gym.integrators import METHODS
 from afo_gym.observer import ObserverConfig
-from afo_gym.sim import METHODS, PlantModel, Simulator
+from afo_gym.plants.base import PlantSpec
+from afo_gym.sim import Simulator, Status, _advance_range, output_index
 
 OBSERVE_MODES = ("estimate", "measurement", "true")
 # Kinds of ``info`` entries: arrays, and scalars converted to float, int or bool.
 _VEC, _FLOAT, _INT, _BOOL = range(4)
 _SCALAR = {_FLOAT: float, _INT: int, _BOOL: bool}
+_HOLD = Controller.hold()
 
 
 @dataclass(frozen=True)
 class EnvSettings:
     """Keyword arguments every env takes: observation, timing, force scale, noise, observer.
 
-    Each env's settings subclass this, override the defaults that differ and add its own.
+    The observer's design settings default to None: the plant's own design (the paper's),
+    defined in one place, the plant's ``default_observer``.  Each env's settings subclass
+    this, override the defaults that differ and add its own.
     """
 
     observe: str = "estimate"
@@ -42,16 +65,16 @@ class EnvSettings:
     noise_std: float = 0.0
     init_state_std: float = 0.0
     termination_penalty: float = 10.0
-    kappa: str = "T1.1"
-    k: float = 2.0
-    mu: float = 1.0
-    k_o: float = 1000.0
-    eps0: float = 0.1
-    p: float = 0.5
-    c1: float = 8.0
-    c2: float = 120.0
-    sigma: float = 0.3
-    adaptation: bool = True
+    kappa: str | None = None
+    k: float | None = None
+    mu: float | None = None
+    k_o: float | None = None
+    eps0: float | None = None
+    p: float | None = None
+    c1: float | None = None
+    c2: float | None = None
+    sigma: float | None = None
+    adaptation: bool | None = None
 
     def __post_init__(self) -> None:
         check_choice("observe", self.observe, OBSERVE_MODES)
@@ -67,9 +90,11 @@ class EnvSettings:
             check_number(name, getattr(self, name), 0.0, strict=False)
 
     def observer_kwargs(self) -> dict[str, Any]:
-        """The :class:`~afo_gym.observer.ObserverConfig` settings among these (validated there)."""
+        """The observer design settings given (not None) among these (validated by
+        :class:`~afo_gym.observer.ObserverConfig`)."""
         own = {f.name for f in fields(self)}
-        return {n: getattr(self, n) for n in ObserverConfig.design_names() if n in own}
+        return {n: getattr(self, n) for n in ObserverConfig.design_names()
+                if n in own and getattr(self, n) is not None}
 
 
 def resolve_step(settings: Any, observer: ObserverConfig, default_dt: float) -> tuple[float, int]:
@@ -101,22 +126,6 @@ def draw_scale(rng: np.random.Generator, name: str, value: Any) -> float:
     return lo if lo == hi else float(rng.uniform(lo, hi))
 
 
-class TaskAccess:
-    """What controllers read from an env (single or vector): nominal plant, force scale."""
-
-    task: Task
-
-    @property
-    def nominal_params(self) -> Any:
-        """The plant's nominal parameters (what a model-based controller should use)."""
-        return self.task.nominal_params
-
-    @property
-    def max_force(self) -> np.ndarray:
-        """Force (N) of a unit action, per input."""
-        return self.task.max_force
-
-
 def single_action(action: Any, m: int) -> np.ndarray:
     """A single env's action as a batch of one; a wrong shape raises ValueError."""
     a = np.asarray(action, dtype=np.float64)
@@ -140,14 +149,38 @@ class Episode:
 
     x0: np.ndarray
     x_hat0: np.ndarray
-    road: np.ndarray  # (T, 2) on the dt/2 grid
+    road: np.ndarray  # (T, n_exogenous) on the dt/2 grid
     plant_params: np.ndarray
 
 
-class Task(ABC):
-    """Plant-specific episode logic (initial state, exogenous input, reward, limits)."""
+def task_evaluate(tag, t, x, u, w, p, action, tp, ref, out):  # pragma: no cover
+    """The reward kernel of the task named by ``tag`` (module docstring)."""
+    raise TypeError("task_evaluate is only callable from compiled code")
 
-    plant: PlantModel
+
+@overload(task_evaluate)
+def _task_evaluate(tag, t, x, u, w, p, action, tp, ref, out):
+    task = plugins.lookup(tag, "task")
+    if task is not None:
+        fn = task.kernel
+        return lambda tag, t, x, u, w, p, action, tp, ref, out: fn(t, x, u, w, p, action, tp,
+                                                                   ref, out)
+    return None
+
+
+class Task(ABC):
+    """Plant-specific episode logic: initial state, exogenous input, reward, limits, metrics.
+
+    A subclass sets the class attributes ``kernel`` (its jitted reward kernel) and
+    ``columns``; the instance attributes below in ``__init__``.
+    """
+
+    kernel: ClassVar[Callable[..., None]]
+    #: Named columns of the kernel's output: name → (start, stop); "reward" and "envelope".
+    columns: ClassVar[dict[str, tuple[int, int]]]
+    tag: ClassVar[plugins.Tag]
+
+    plant: PlantSpec
     nominal_params: Any
     observer: ObserverConfig
     observe: str
@@ -159,26 +192,40 @@ class Task(ABC):
     state_high: np.ndarray  # bounds of x̂ (and of the observation); beyond: diverged
     termination_penalty: float  # reward per control step an early termination skips
     default_horizon: int
+    params: np.ndarray  # the kernel's parameter vector tp
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "kernel" in cls.__dict__:
+            cls.kernel = staticmethod(cls.__dict__["kernel"])
+            cls.tag = plugins.register("task", f"{cls.__module__}.{cls.__qualname__}", cls,
+                                       cls.kernel)
 
     @abstractmethod
     def sample_episode(self, rng: np.random.Generator, horizon: int) -> Episode:
-        """Initial conditions, road table and true plant parameters of a new episode."""
+        """Initial conditions, exogenous input table and true plant parameters."""
 
-    #: Named columns of :meth:`evaluate`'s output: name → (start, stop); it must hold
-    #: "reward" and "envelope" (1.0 where the plant left its envelope).
-    columns: dict[str, tuple[int, int]]
-
-    @abstractmethod
-    def evaluate(self, sim: Simulator, action: np.ndarray, out: np.ndarray) -> None:
-        """Write reward terms, reward, envelope flag and diagnostics into ``out`` (n, cols)."""
-
-    def shift_observation(self, sim: Simulator, obs: np.ndarray) -> np.ndarray:
-        """Hook to express the observation relative to a reference (identity here)."""
-        return obs
+    def reference(self, t: np.ndarray) -> np.ndarray:
+        """The reference state at times ``t`` (n,), (n, n_states): zeros (regulation)."""
+        return np.zeros((len(t), self.plant.n_states))
 
     @abstractmethod
     def render_frame(self, sim: Simulator, i: int) -> np.ndarray:
         """An RGB frame (H, W, 3) of element ``i``: the truth filled, the estimate outlined."""
+
+    #: What the evaluation harness records per step (``info`` keys) and reports.
+    metric_signals: ClassVar[tuple[str, ...]] = ("state", "force", "estimation_error",
+                                                 "observer_diverged", "reward")
+
+    @property
+    def error_scales(self) -> np.ndarray:
+        """Per-state scales of the normalised estimation error (1 ≈ as large as the signal)."""
+        return np.ones(self.plant.n_states)
+
+    def episode_metrics(self, signals: dict[str, np.ndarray], control_period: float
+                        ) -> dict[str, Any]:
+        """Task-specific metrics of one episode's finite ``signals`` (per step)."""
+        return {}
 
     @property
     def n_outputs(self) -> int:
@@ -189,6 +236,30 @@ class Task(ABC):
         if self.observe == "measurement":
             return self.state_high[self.plant.output_index]
         return self.state_high
+
+
+class TaskAccess:
+    """What controllers read from an env (single or vector): nominal plant, force scale."""
+
+    task: Task
+
+    @property
+    def nominal_params(self) -> Any:
+        """The plant's nominal parameters (what a model-based controller should use)."""
+        return self.task.nominal_params
+
+    @property
+    def max_force(self) -> np.ndarray:
+        """Force (N) of a unit action, per input."""
+        return self.task.max_force
+
+
+# Common info columns, in order, before the task's: name, width (None: per state, input or
+# output), kind.
+_COMMON = (("state", "x", _VEC), ("measurement", "y", _VEC), ("estimation_error", "x", _VEC),
+           ("force", "u", _VEC), ("t", 1, _FLOAT), ("theta_norm", 1, _FLOAT),
+           ("n_clipped", 1, _INT), ("clip_count", 1, _INT), ("observer_diverged", 1, _BOOL),
+           ("out_of_envelope", 1, _BOOL), ("reward_termination", 1, _FLOAT))
 
 
 class EpisodeBatch:
@@ -204,36 +275,40 @@ class EpisodeBatch:
         self._road_horizon = max(self.horizon, task.default_horizon)
         self.sim = Simulator(task.plant, task.observer, self.n, task.dt, task.method)
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
+        nx, ny, nu = task.plant.n_states, task.n_outputs, task.plant.n_inputs
         self.steps = np.zeros(self.n, np.int64)
         self.clip_count = np.zeros(self.n, np.int64)
-        self.measurement = np.zeros((self.n, task.n_outputs))
-        self._force = np.zeros((self.n, task.plant.n_inputs))
-        self._noise = np.zeros((task.substeps, self.n, task.n_outputs))
+        self.measurement = np.zeros((self.n, ny))
+        self.reference = np.zeros((self.n, nx))
+        self._force = np.zeros((self.n, nu))
+        self._clipped = np.zeros((self.n, nu))
+        self._noise = np.zeros((task.substeps, self.n, ny))
         self._all = np.ones(self.n, bool)
-        self._zero_y = np.zeros((self.n, task.n_outputs))
-        self._out_idx = task.plant.output_index
-        self._obs_mode = OBSERVE_MODES.index(task.observe)
+        self._stats = (np.zeros(self.n), np.zeros((self.n, task.observer.n_subsystems)))
         self.observation_space_dim = task.obs_high.size
-        self._shifts = type(task).shift_observation is not Task.shift_observation
-        nx, ny, nu = task.plant.n_states, task.n_outputs, task.plant.n_inputs
-        common = [("state", nx, _VEC), ("measurement", ny, _VEC),
-                  ("estimation_error", nx, _VEC), ("force", nu, _VEC), ("t", 1, _FLOAT),
-                  ("theta_norm", 1, _FLOAT), ("n_clipped", 1, _INT), ("clip_count", 1, _INT),
-                  ("observer_diverged", 1, _BOOL), ("out_of_envelope", 1, _BOOL),
-                  ("reward_termination", 1, _FLOAT)]
+        widths = {"x": nx, "y": ny, "u": nu}
         #: (name, first column, last column + 1, kind) of every ``info`` entry.
         self._layout: list[tuple[str, int, int, int]] = []
         c = 0
-        for name, width, kind in common:
+        for name, width, kind in _COMMON:
+            width = widths.get(width, width)
             self._layout.append((name, c, c + width, kind))
             c += width
-        self._c_clip, self._c_task = c - 5, c
+        self._c_task = c
         self._layout += [(name, c + lo, c + hi, _VEC if hi > lo + 1 else _FLOAT)
                          for name, (lo, hi) in task.columns.items() if name != "envelope"]
         self._width = c + max(hi for _, hi in task.columns.values())
-        # Columns _post_step fills: θ norm, termination penalty, reward, envelope flag.
-        self._columns = np.array([c - 6, c - 1, c + task.columns["reward"][0],
-                                  c + task.columns["envelope"][0]])
+        # What _step_range reads besides the simulator: the task's constants, the episode's.
+        self._task_args = (task.params, np.asarray(task.max_force, dtype=float),
+                           np.asarray(task.state_high, dtype=float),
+                           np.asarray(task.obs_high, dtype=float),
+                           np.array([c, c + task.columns["reward"][0],
+                                     c + task.columns["envelope"][0],
+                                     OBSERVE_MODES.index(task.observe), self.horizon],
+                                    np.int64),
+                           float(task.termination_penalty))
+        self._episode = (self.steps, self.clip_count, self.measurement, self.reference,
+                         self._force, self._clipped)
 
     def seed(self, i: int, seed: int | None) -> None:
         self.rngs[i] = seeding.np_random(seed)[0]
@@ -255,16 +330,19 @@ class EpisodeBatch:
             self.steps[sel] = 0
             self.clip_count[sel] = 0
             self.measurement[sel] = self.sim.outputs[sel]
+            self.reference[sel] = self.task.reference(self.sim.t[sel])
         return self.observation()
 
     def observation(self) -> np.ndarray:
-        """The observation of every element: x̂ (default), y or x, clipped to the bounds."""
+        """The observation of every element: x̂ (default), y or x, less the reference,
+        clipped to the bounds."""
         mode = self.task.observe
-        src = self.sim.x_hat if mode == "estimate" else (
-            self.measurement if mode == "measurement" else self.sim.x)
+        if mode == "measurement":
+            src = self.measurement - self.reference[:, self.task.plant.output_index]
+        else:
+            src = (self.sim.x_hat if mode == "estimate" else self.sim.x) - self.reference
         high = self.task.obs_high
-        return np.clip(self.task.shift_observation(self.sim, src), -high, high).astype(
-            np.float32)
+        return np.clip(src, -high, high).astype(np.float32)
 
     def step(self, action: np.ndarray, active: np.ndarray | None = None
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -278,30 +356,26 @@ class EpisodeBatch:
         if a.shape != (self.n, task.plant.n_inputs):
             raise ValueError(f"actions must have shape {(self.n, task.plant.n_inputs)}, "
                              f"got {a.shape}")
-        act = self._all if active is None else active
-        table = np.empty((self.n, self._width))
-        clipped = np.empty_like(a)
-        if not _apply_action(a, task.max_force, act, self._force, clipped, self.clip_count,
-                             self.steps, table, self._c_clip):
-            raise ValueError(f"action must be finite, got {a}")
-        noise = None
+        a = np.ascontiguousarray(a)
+        act = self._all if active is None else np.ascontiguousarray(active, dtype=bool)
         if task.noise_std > 0:
             for i in np.flatnonzero(act):
                 self._noise[:, i] = self.rngs[i].normal(0.0, task.noise_std,
                                                         (task.substeps, task.n_outputs))
-            noise = self._noise
-        sim.advance_unchecked(task.substeps, self._force, noise, act)
-        task.evaluate(sim, clipped, table[:, self._c_task:])
+        table = np.empty((self.n, self._width))
         obs = np.empty((self.n, self.observation_space_dim), np.float32)
         terminated = np.empty(self.n, bool)
-        _post_step(sim.x, sim.x_hat, sim.status, sim.aux, sim.theta_norm, self._out_idx,
-                   self._zero_y if noise is None else noise[-1], act, task.state_high,
-                   self._obs_mode, task.obs_high, self._force, self.measurement, self.steps,
-                   self.horizon, task.termination_penalty, table, obs, self._columns,
-                   terminated)
-        if self._shifts:
-            obs = self.observation()
-        return obs, table[:, self._columns[2]], terminated, table
+        args = (sim.plant.tag, task.tag, _HOLD.spec.tag, sim.model_args(), sim.state_args(),
+                (self._force, self._noise, act), self._stats, task.substeps, a,
+                self._episode, self._task_args, (table, obs, terminated))
+        if sim.parallel:
+            threads = numba.get_num_threads()
+            ok = sim.kernel(("step", threads), _step_parallel, threads, *args)(threads, *args)
+        else:
+            ok = sim.kernel(("step",), _step_serial, *args)(*args)
+        if not ok:
+            raise ValueError(f"action must be finite, got {a}")
+        return obs, table[:, self._task_args[4][1]], terminated, table
 
     @property
     def info_names(self) -> list[str]:
@@ -323,64 +397,115 @@ class EpisodeBatch:
         return out
 
 
+# ---------------------------------------------------------------------------------------------
+# The compiled control step
+
+
 @njit(cache=True)
-def _apply_action(a, max_force, active, force, clipped, clip_count, steps, table, c_clip):
-    """Clip actions to [-1, 1], scale to forces, count clips and steps; False if not finite."""
+def _actions_finite(a):
     for bi in range(a.shape[0]):
         for j in range(a.shape[1]):
             if not np.isfinite(a[bi, j]):
                 return False
-    for bi in range(a.shape[0]):
-        n = 0
-        for j in range(a.shape[1]):
-            c = min(max(a[bi, j], -1.0), 1.0)
-            n += c != a[bi, j]
-            clipped[bi, j] = c
-            force[bi, j] = c * max_force[j]
-        if not active[bi]:
-            n = 0
-        else:
-            steps[bi] += 1
-        clip_count[bi] += n
-        table[bi, c_clip] = n
-        table[bi, c_clip + 1] = clip_count[bi]
     return True
 
 
 @njit(cache=True)
-def _post_step(x, xh, status, aux, theta_norm, out_idx, noise_y, active, state_high, obs_mode,
-               obs_high, force, measurement, steps, horizon, penalty_rate, table, obs,
-               columns, terminated):
-    """Measurements, the common info columns, termination flags (a terminated episode is
-    charged ``penalty_rate`` per step it skips: ending early must not pay) and observations."""
-    nx, ny, nu = x.shape[1], out_idx.shape[0], force.shape[1]
-    c_theta, c_penalty, c_reward, c_envelope = columns[0], columns[1], columns[2], columns[3]
-    for bi in range(x.shape[0]):
+def _step_range(b0, b1, plant_tag, task_tag, ctrl_tag, model, state, inputs, stats, substeps,
+                action, episode, task_args, out):
+    """One control step of elements b0..b1-1: actions, the core, the task's kernel, the
+    common ``info`` columns, termination and observations (module docstring)."""
+    steps, clip_count, measurement, ref, force, clipped = episode
+    tp, max_force, state_high, obs_high, cols, penalty_rate = task_args
+    table, obs, terminated = out
+    active = inputs[2]
+    noise = inputs[1]
+    x, xh, u, aux, status = state[0], state[1], state[2], state[3], state[4]
+    road, road_pos, pp = state[9], state[5], model[2]
+    out_idx = output_index(model[0], model[6].shape[0])
+    nx, ny, nu = x.shape[1], measurement.shape[1], force.shape[1]
+    c_task, c_reward, c_envelope, obs_mode, horizon = cols[0], cols[1], cols[2], cols[3], \
+        cols[4]
+    for bi in range(b0, b1):  # clip, scale and count the actions
+        n = 0
+        for j in range(nu):
+            c = min(max(action[bi, j], -1.0), 1.0)
+            n += c != action[bi, j]
+            clipped[bi, j] = c
+            force[bi, j] = c * max_force[j]
+        if active[bi]:
+            steps[bi] += 1
+            clip_count[bi] += n
+        else:
+            n = 0
+        table[bi, c_task - 5] = n
+        table[bi, c_task - 4] = clip_count[bi]
+    _advance_range(b0, b1, plant_tag, ctrl_tag, model, state, inputs,
+                   (np.zeros((0, 1, 0)), stats[0], stats[1]), substeps, 0)
+    w = np.empty(road.shape[2])
+    for bi in range(b0, b1):
+        pos = min(road_pos[bi], road.shape[1] - 1)  # the exogenous input now
+        for j in range(w.shape[0]):
+            w[j] = road[bi, pos, j]
+        row = table[bi]
+        task_evaluate(task_tag, aux[bi, 0], x[bi], u[bi], w, pp[bi], clipped[bi], tp, ref[bi],
+                      row[c_task:])
         if active[bi]:
             for k in range(ny):
-                measurement[bi, k] = x[bi, out_idx[k]] + noise_y[bi, k]
-        c = 0
+                measurement[bi, k] = x[bi, out_idx[k]] + noise[substeps - 1, bi, k]
         beyond = False
         for i in range(nx):
-            table[bi, c + i] = x[bi, i]
-            table[bi, c + nx + ny + i] = xh[bi, i] - x[bi, i]
+            row[i] = x[bi, i]
+            row[nx + ny + i] = xh[bi, i] - x[bi, i]
             beyond = beyond or not abs(xh[bi, i]) <= state_high[i]
         for k in range(ny):
-            table[bi, nx + k] = measurement[bi, k]
+            row[nx + k] = measurement[bi, k]
         c = 2 * nx + ny
         for j in range(nu):
-            table[bi, c + j] = force[bi, j]
+            row[c + j] = force[bi, j]
         c += nu
-        table[bi, c] = aux[bi, 0]
-        table[bi, c_theta] = theta_norm[bi]
-        observer_bad = status[bi] == 1 or beyond
-        table[bi, c + 4] = 1.0 if observer_bad else 0.0
-        plant_bad = (status[bi] == 2 and not observer_bad) or table[bi, c_envelope] > 0
-        table[bi, c + 5] = 1.0 if plant_bad else 0.0
+        row[c] = aux[bi, 0]
+        row[c + 1] = stats[0][bi]
+        observer_bad = status[bi] == Status.OBSERVER_DIVERGED or \
+            status[bi] == Status.SOLVE_FAILED or beyond
+        row[c + 4] = 1.0 if observer_bad else 0.0
+        plant_bad = (status[bi] == Status.PLANT_DIVERGED and not observer_bad) \
+            or row[c_envelope] > 0
+        row[c + 5] = 1.0 if plant_bad else 0.0
         terminated[bi] = observer_bad or plant_bad
         penalty = -penalty_rate * max(horizon - steps[bi], 0) if terminated[bi] else 0.0
-        table[bi, c_penalty] = penalty
-        table[bi, c_reward] += penalty
-        src = xh[bi] if obs_mode == 0 else (measurement[bi] if obs_mode == 1 else x[bi])
+        row[c + 6] = penalty
+        row[c_reward] += penalty
         for i in range(obs.shape[1]):
-            obs[bi, i] = min(max(src[i], -obs_high[i]), obs_high[i])
+            if obs_mode == 0:
+                v = xh[bi, i] - ref[bi, i]
+            elif obs_mode == 1:
+                v = measurement[bi, i] - ref[bi, out_idx[i]]
+            else:
+                v = x[bi, i] - ref[bi, i]
+            obs[bi, i] = min(max(v, -obs_high[i]), obs_high[i])
+
+
+@njit(cache=True)
+def _step_serial(plant_tag, task_tag, ctrl_tag, model, state, inputs, stats, substeps, action,
+                 episode, task_args, out):
+    """:func:`_step_range` over the whole batch; False (nothing changed) if an action is not
+    finite."""
+    if not _actions_finite(action):
+        return False
+    _step_range(0, action.shape[0], plant_tag, task_tag, ctrl_tag, model, state, inputs, stats,
+                substeps, action, episode, task_args, out)
+    return True
+
+
+@njit(cache=True, parallel=True)
+def _step_parallel(n_chunks, plant_tag, task_tag, ctrl_tag, model, state, inputs, stats,
+                   substeps, action, episode, task_args, out):
+    """:func:`_step_serial` with the batch split over ``n_chunks`` threads."""
+    if not _actions_finite(action):
+        return False
+    n = action.shape[0]
+    for c in prange(n_chunks):
+        _step_range(c * n // n_chunks, (c + 1) * n // n_chunks, plant_tag, task_tag, ctrl_tag,
+                    model, state, inputs, stats, substeps, action, episode, task_args, out)
+    return True

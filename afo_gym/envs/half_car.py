@@ -18,10 +18,11 @@ from afo_gym.envs.batch import (
     scale_range,
 )
 from afo_gym.envs.rendering import render_half_car
-from afo_gym.paper import EXAMPLE2_RANGES, example2_observer
+from afo_gym.metrics import dynamic_tire_load_ratio, peak, rms, weighted_rms
+from afo_gym.plants import half_car
 from afo_gym.plants.half_car import HalfCarParams, rhs
 from afo_gym.roads import BumpRoad, FlatRoad, ISO8608Road
-from afo_gym.sim import PlantModel, Simulator
+from afo_gym.sim import Simulator
 
 #: Bounds of x̂ and of the observation: [z, ż, θ, θ̇, z_uf, ż_uf, z_ur, ż_ur] (m, m/s, rad, rad/s).
 STATE_HIGH = np.array([0.5, 5.0, 0.5, 5.0, 0.5, 20.0, 0.5, 20.0])
@@ -31,6 +32,7 @@ DEFAULT_DT = 2.5e-3
 # Reward normalisations: 1 m/s², 1 rad/s², 5 cm of suspension travel, 1 cm of tire deflection.
 _ACC_SCALE, _PITCH_SCALE, _TRAVEL_SCALE, _TIRE_SCALE = 1.0, 1.0, 0.05, 0.01
 _RAMP_TIME = 0.5  # random roads fade in over this time so that the wheels start on them
+G = 9.81  # for the static wheel loads of the dynamic tire load ratio
 
 
 @dataclass(frozen=True)
@@ -39,17 +41,12 @@ class HalfCarSettings(EnvSettings):
 
     control_period: float = 0.005
     max_force: float = 4000.0
-    kappa: str = "T1.1"
-    k: float = 15.0
-    c1: float = 50.0
-    c2: float = 50.0
-    sigma: float = 0.1
     road: str = "bump"
     road_amplitude: float = 0.05
     road_class: str = "C"
     speed: float = 20.0
     sprung_mass_scale: float | tuple[float, float] = 1.0
-    ranges: tuple[tuple[float, float], ...] = EXAMPLE2_RANGES
+    ranges: tuple[tuple[float, float], ...] = half_car.OBSERVER_RANGES
     w_heave_acc: float = 1.0
     w_pitch_acc: float = 0.5
     w_travel: float = 0.1
@@ -72,43 +69,49 @@ class HalfCarSettings(EnvSettings):
             raise ValueError(f"road_class must be one of A..H, got {self.road_class!r}")
 
     def observer(self):
-        return example2_observer(tuple(tuple(r) for r in self.ranges), **self.observer_kwargs())
+        return half_car.SPEC.observer(ranges=tuple(tuple(r) for r in self.ranges),
+                                      **self.observer_kwargs())
 
 
 @njit(cache=True)
-def _evaluate(x, u, road, road_pos, pp, action, weights, limits, out):
-    """Reward terms (see HalfCarEnv), reward, envelope flag and diagnostics, per element."""
+def _evaluate(t, x, u, w, p, action, tp, ref, out):
+    """Reward terms (see HalfCarEnv), reward, envelope flag and diagnostics of one element;
+    tp = reward weights (5), limits (heave, pitch, travel)."""
     dx = np.empty(8)
-    w = np.empty((x.shape[0], 2))
-    for bi in range(x.shape[0]):
-        pos = min(road_pos[bi], road.shape[1] - 1)  # the road under the wheels now
-        w[bi, 0], w[bi, 1] = road[bi, pos, 0], road[bi, pos, 1]
-        rhs(0.0, x[bi], u[bi], w[bi], pp[bi], dx)
-        s3 = np.sin(x[bi, 2])
-        tf = x[bi, 0] - pp[bi, 4] * s3 - x[bi, 4]
-        tr = x[bi, 0] + pp[bi, 5] * s3 - x[bi, 6]
-        df, dr = x[bi, 4] - w[bi, 0], x[bi, 6] - w[bi, 1]
-        out[bi, 0] = -weights[0] * (dx[1] / _ACC_SCALE) ** 2
-        out[bi, 1] = -weights[1] * (dx[3] / _PITCH_SCALE) ** 2
-        out[bi, 2] = -weights[2] * ((tf / _TRAVEL_SCALE) ** 2 + (tr / _TRAVEL_SCALE) ** 2)
-        out[bi, 3] = -weights[3] * ((df / _TIRE_SCALE) ** 2 + (dr / _TIRE_SCALE) ** 2)
-        out[bi, 4] = -weights[4] * (action[bi, 0] ** 2 + action[bi, 1] ** 2)
-        out[bi, 5] = out[bi, 0] + out[bi, 1] + out[bi, 2] + out[bi, 3] + out[bi, 4]
-        outside = (abs(x[bi, 0]) > limits[0] or abs(x[bi, 2]) > limits[1]
-                   or abs(tf) > limits[2] or abs(tr) > limits[2])
-        out[bi, 6] = 1.0 if outside else 0.0
-        out[bi, 7], out[bi, 8] = dx[1], dx[3]
-        out[bi, 9], out[bi, 10], out[bi, 11], out[bi, 12] = tf, tr, df, dr
-        out[bi, 13], out[bi, 14] = w[bi, 0], w[bi, 1]
+    rhs(0.0, x, u, w, p, dx)
+    s3 = np.sin(x[2])
+    tf = x[0] - p[4] * s3 - x[4]
+    tr = x[0] + p[5] * s3 - x[6]
+    df, dr = x[4] - w[0], x[6] - w[1]
+    out[0] = -tp[0] * (dx[1] / _ACC_SCALE) ** 2
+    out[1] = -tp[1] * (dx[3] / _PITCH_SCALE) ** 2
+    out[2] = -tp[2] * ((tf / _TRAVEL_SCALE) ** 2 + (tr / _TRAVEL_SCALE) ** 2)
+    out[3] = -tp[3] * ((df / _TIRE_SCALE) ** 2 + (dr / _TIRE_SCALE) ** 2)
+    out[4] = -tp[4] * (action[0] ** 2 + action[1] ** 2)
+    out[5] = out[0] + out[1] + out[2] + out[3] + out[4]
+    outside = abs(x[0]) > tp[5] or abs(x[2]) > tp[6] or abs(tf) > tp[7] or abs(tr) > tp[7]
+    out[6] = 1.0 if outside else 0.0
+    out[7], out[8] = dx[1], dx[3]
+    out[9], out[10], out[11], out[12] = tf, tr, df, dr
+    out[13], out[14] = w[0], w[1]
 
 
 class HalfCarTask(Task):
     """Episode logic of the half-car (see :class:`HalfCarEnv`)."""
 
+    kernel = _evaluate
+    columns = {"reward_heave_acc": (0, 1), "reward_pitch_acc": (1, 2), "reward_travel": (2, 3),
+               "reward_tire": (3, 4), "reward_effort": (4, 5), "reward": (5, 6),
+               "envelope": (6, 7), "heave_acc": (7, 8), "pitch_acc": (8, 9),
+               "suspension_travel": (9, 11), "tire_deflection": (11, 13), "road": (13, 15)}
+    metric_signals = ("state", "heave_acc", "pitch_acc", "suspension_travel",
+                      "tire_deflection", "force", "estimation_error", "observer_diverged",
+                      "reward")
+
     def __init__(self, settings: HalfCarSettings) -> None:
         self.settings = s = settings
         self.nominal_params = HalfCarParams()
-        self.plant = PlantModel.half_car(self.nominal_params)
+        self.plant = half_car.SPEC
         self.observer = s.observer()
         self.observe, self.method = s.observe, s.method
         self.dt, self.substeps = resolve_step(s, self.observer, DEFAULT_DT)
@@ -130,9 +133,8 @@ class HalfCarTask(Task):
         else:
             self.road_model, self.road_speed = FlatRoad(), s.speed
         self._state_scale = np.array([0.02, 0.1, 0.01, 0.1, 0.005, 0.1, 0.005, 0.1])
-        self._weights = np.array([s.w_heave_acc, s.w_pitch_acc, s.w_travel, s.w_tire,
-                                  s.w_effort])
-        self._limits = np.array([s.max_heave, s.max_pitch, s.max_travel])
+        self.params = np.array([s.w_heave_acc, s.w_pitch_acc, s.w_travel, s.w_tire,
+                                s.w_effort, s.max_heave, s.max_pitch, s.max_travel])
         self._grids: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
         lo, hi = scale_range("sprung_mass_scale", s.sprung_mass_scale)
         self._fixed_params = self.nominal_params.scaled(lo).to_array() if lo == hi else None
@@ -164,14 +166,35 @@ class HalfCarTask(Task):
             self._grids[horizon] = (t, fixed)
         return self._grids[horizon]
 
-    columns = {"reward_heave_acc": (0, 1), "reward_pitch_acc": (1, 2), "reward_travel": (2, 3),
-               "reward_tire": (3, 4), "reward_effort": (4, 5), "reward": (5, 6),
-               "envelope": (6, 7), "heave_acc": (7, 8), "pitch_acc": (8, 9),
-               "suspension_travel": (9, 11), "tire_deflection": (11, 13), "road": (13, 15)}
+    #: Per-state scales of ``rms_estimation_error``: about the RMS of each state of the
+    #: passive half-car on the paper's bump (1 cm, 0.1 m/s, 0.01 rad, 0.1 rad/s, 1 cm,
+    #: 0.25 m/s, ...).
+    error_scales = np.array([0.01, 0.1, 0.01, 0.1, 0.01, 0.25, 0.01, 0.25])
 
-    def evaluate(self, sim: Simulator, action: np.ndarray, out: np.ndarray) -> None:
-        _evaluate(sim.x, sim.u, sim.road, sim.road_pos, sim.plant_params, action,
-                  self._weights, self._limits, out)
+    def episode_metrics(self, signals: dict[str, np.ndarray], control_period: float
+                        ) -> dict[str, float]:
+        """Ride metrics of one episode (definitions in :mod:`agents.harness`)."""
+        p, dt, s = self.nominal_params, control_period, signals
+        x, u = s["state"], s["force"]
+        corner = np.stack([x[:, 1] - p.a * x[:, 3] * np.cos(x[:, 2]),
+                           x[:, 1] + p.b * x[:, 3] * np.cos(x[:, 2])], axis=1)
+        v_rel = corner - x[:, [5, 7]]
+        static = np.array([p.m_s * p.b / (p.a + p.b) + p.m_uf,
+                           p.m_s * p.a / (p.a + p.b) + p.m_ur])
+        dtl = dynamic_tire_load_ratio(s["tire_deflection"] * np.array([p.K_tf, p.K_tr]),
+                                      static * G)
+        return {
+            "rms_heave_acc": float(rms(s["heave_acc"])),
+            "peak_heave_acc": float(peak(s["heave_acc"])),
+            "wk_rms_heave_acc": weighted_rms(s["heave_acc"], 1.0 / dt),
+            "rms_pitch_acc": float(rms(s["pitch_acc"])),
+            "rms_travel": float(rms(s["suspension_travel"], axis=None)),
+            "max_travel": float(peak(s["suspension_travel"], axis=None)),
+            "dtl_front": float(dtl[0]),
+            "dtl_rear": float(dtl[1]),
+            "control_effort": float(np.sum(u**2) * dt),
+            "control_energy": float(np.sum(np.abs(u * v_rel)) * dt),
+        }
 
     def render_frame(self, sim: Simulator, i: int) -> np.ndarray:
         """The car of element ``i`` on the road ahead and behind it."""

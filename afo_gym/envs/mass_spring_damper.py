@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from afo_gym._checks import check_choice, check_number
 from afo_gym.envs.base import AFOEnv
@@ -17,14 +18,15 @@ from afo_gym.envs.batch import (
     scale_range,
 )
 from afo_gym.envs.rendering import render_mass_spring_damper
-from afo_gym.paper import EXAMPLE1_MU, example1_observer
-from afo_gym.plants.mass_spring_damper import MassSpringDamperParams
-from afo_gym.sim import PlantModel, Simulator
+from afo_gym.metrics import peak, rms
+from afo_gym.plants import mass_spring_damper
+from afo_gym.plants.mass_spring_damper import MassSpringDamperParams, rhs
+from afo_gym.sim import Simulator
 
 #: Bounds of x̂ and of the observation: position (m), velocity (m/s).
 STATE_HIGH = np.array([10.0, 40.0])
 REFERENCES = ("zero", "square", "sine")
-#: RK4 step when ``dt=None`` and the corrective term is not stiffer (MODEL.md §7).
+#: RK4 step when ``dt=None`` and the corrective term is not stiffer (docs/model.md §7).
 DEFAULT_DT = 5e-4
 
 
@@ -34,8 +36,6 @@ class MassSpringDamperSettings(EnvSettings):
 
     control_period: float = 0.01
     max_force: float = 5.0
-    kappa: str = "T1.5"
-    mu: float = EXAMPLE1_MU
     reference: str = "zero"
     ref_amplitude: float = 0.5
     ref_period: float = 4.0
@@ -58,15 +58,59 @@ class MassSpringDamperSettings(EnvSettings):
         scale_range("mass_scale", self.mass_scale)
 
 
+@njit(cache=True)
+def _reference(t, tp, ref):
+    """Reference position and velocity at time t: tp[4] = 0 zero, 1 square, 2 sine, of
+    amplitude tp[5] and period tp[6]."""
+    kind, amp, period = tp[4], tp[5], tp[6]
+    ref[0] = ref[1] = 0.0
+    if kind == 1.0:
+        ref[0] = amp if (t % period) < period / 2 else -amp
+    elif kind == 2.0:
+        w = 2 * np.pi / period
+        ref[0], ref[1] = amp * np.sin(w * t), amp * w * np.cos(w * t)
+
+
+@njit(cache=True)
+def _references(t, tp):
+    out = np.zeros((t.shape[0], 2))
+    for i in range(t.shape[0]):
+        _reference(t[i], tp, out[i])
+    return out
+
+
+@njit(cache=True)
+def _evaluate(t, x, u, w, p, action, tp, ref, out):
+    """Reward terms, reward, envelope flag, acceleration and reference of one element; tp =
+    weights (position, velocity, effort), max position, reference (kind, amplitude, period)."""
+    _reference(t, tp, ref)
+    dx = np.empty(2)
+    rhs(t, x, u, w, p, dx)
+    out[0] = -tp[0] * (x[0] - ref[0]) ** 2
+    out[1] = -tp[1] * (x[1] - ref[1]) ** 2
+    out[2] = -tp[2] * action[0] ** 2
+    out[3] = out[0] + out[1] + out[2]
+    out[4] = 1.0 if abs(x[0]) > tp[3] else 0.0
+    out[5] = dx[1]
+    out[6], out[7] = ref[0], ref[1]
+
+
 class MassSpringDamperTask(Task):
     """Episode logic of the mass–spring–damper (see :class:`MassSpringDamperEnv`)."""
+
+    kernel = _evaluate
+    columns = {"reward_position": (0, 1), "reward_velocity": (1, 2), "reward_effort": (2, 3),
+               "reward": (3, 4), "envelope": (4, 5), "acceleration": (5, 6),
+               "reference": (6, 8)}
+    metric_signals = ("state", "reference", "force", "estimation_error", "observer_diverged",
+                      "reward")
 
     def __init__(self, settings: MassSpringDamperSettings) -> None:
         self.settings = s = settings
         self.nominal_params = MassSpringDamperParams(
             d_amp=MassSpringDamperParams.d_amp if s.disturbance else 0.0)
-        self.plant = PlantModel.mass_spring_damper(self.nominal_params)
-        self.observer = example1_observer(**s.observer_kwargs())
+        self.plant = mass_spring_damper.SPEC
+        self.observer = self.plant.observer(**s.observer_kwargs())
         self.observe, self.method = s.observe, s.method
         self.dt, self.substeps = resolve_step(s, self.observer, DEFAULT_DT)
         self.max_force = np.full(1, s.max_force)
@@ -74,17 +118,13 @@ class MassSpringDamperTask(Task):
         self.termination_penalty = s.termination_penalty
         self.state_high = STATE_HIGH
         self.default_horizon = int(round(10.0 / s.control_period))
+        self.params = np.array([s.w_position, s.w_velocity, s.w_effort, s.max_position,
+                                float(REFERENCES.index(s.reference)), s.ref_amplitude,
+                                s.ref_period])
 
-    def reference(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Reference position r(t) and velocity ṙ(t)."""
-        s = self.settings
-        if s.reference == "zero":
-            return np.zeros_like(t), np.zeros_like(t)
-        w = 2 * np.pi / s.ref_period
-        if s.reference == "sine":
-            return s.ref_amplitude * np.sin(w * t), s.ref_amplitude * w * np.cos(w * t)
-        return np.where((t % s.ref_period) < s.ref_period / 2, s.ref_amplitude,
-                        -s.ref_amplitude), np.zeros_like(t)
+    def reference(self, t: np.ndarray) -> np.ndarray:
+        """Reference state [r, ṙ] at times ``t``, (n, 2)."""
+        return _references(np.asarray(t, dtype=float), self.params)
 
     def sample_episode(self, rng: np.random.Generator, horizon: int) -> Episode:
         s = self.settings
@@ -93,29 +133,16 @@ class MassSpringDamperTask(Task):
         x0 = np.array([0.5, 0.0])
         if s.init_state_std > 0:
             x0 = x0 + rng.normal(0.0, s.init_state_std, 2) * np.array([0.5, 1.0])
-        return Episode(x0=x0, x_hat0=np.array([1.0, 4.0]), road=np.zeros((1, 2)),
+        return Episode(x0=x0, x_hat0=np.array([1.0, 4.0]), road=np.zeros((1, 0)),
                        plant_params=params)
 
-    columns = {"reward_position": (0, 1), "reward_velocity": (1, 2), "reward_effort": (2, 3),
-               "reward": (3, 4), "envelope": (4, 5), "acceleration": (5, 6),
-               "reference": (6, 8)}
-
-    def evaluate(self, sim: Simulator, action: np.ndarray, out: np.ndarray) -> None:
-        s = self.settings
-        r, rdot = self.reference(sim.t)
-        out[:, 0] = -s.w_position * (sim.x[:, 0] - r) ** 2
-        out[:, 1] = -s.w_velocity * (sim.x[:, 1] - rdot) ** 2
-        out[:, 2] = -s.w_effort * action[:, 0] ** 2
-        out[:, 3] = out[:, :3].sum(axis=1)
-        out[:, 4] = np.abs(sim.x[:, 0]) > s.max_position
-        out[:, 5] = sim.derivatives()[:, 1]
-        out[:, 6], out[:, 7] = r, rdot
-
-    def shift_observation(self, sim: Simulator, obs: np.ndarray) -> np.ndarray:
-        if self.settings.reference == "zero":
-            return obs
-        r, rdot = self.reference(sim.t)
-        return obs - (r[:, None] if obs.shape[1] == 1 else np.stack([r, rdot], axis=1))
+    def episode_metrics(self, signals: dict[str, np.ndarray], control_period: float
+                        ) -> dict[str, float]:
+        """Regulation metrics of one episode (definitions in :mod:`agents.harness`)."""
+        e = signals["state"][:, 0] - signals["reference"][:, 0]
+        return {"rms_regulation_error": float(rms(e)),
+                "peak_regulation_error": float(peak(e)),
+                "control_effort": float(np.sum(signals["force"] ** 2) * control_period)}
 
     def render_frame(self, sim: Simulator, i: int) -> np.ndarray:
         return render_mass_spring_damper(sim.x[i], sim.x_hat[i], float(sim.t[i]))

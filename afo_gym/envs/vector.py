@@ -1,8 +1,11 @@
-"""Native vector envs: N episodes in one :class:`EpisodeBatch` (one compiled call per step).
+"""The native vector env: N episodes in one :class:`EpisodeBatch` (one compiled call per step).
 
+One generic class serves every task: ``AFOVectorEnv(HalfCarEnv, num_envs=N, **kwargs)``
+takes a single env class and its keyword arguments;
 ``gym.make_vec("AFO-HalfCar-v0", num_envs=N, vectorization_mode="vector_entry_point")``
-builds these.  Element i seeded with ``seed + i`` equals a single env seeded with
-``seed + i`` (same actions → bit-identical trajectories).  Autoreset follows
+builds it (:func:`afo_gym.envs.registration.register_env`).  Element i seeded with
+``seed + i`` equals a single env seeded with ``seed + i`` (same actions → bit-identical
+trajectories).  Autoreset follows
 Gymnasium: ``NEXT_STEP`` by default (the step after an episode ends resets that
 element, ignores its action and returns reward 0), ``SAME_STEP`` on request
 (the final observation and info go into ``info["final_obs"]``/``info["final_info"]``;
@@ -18,22 +21,23 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from afo_gym.envs.batch import EpisodeBatch, Task, TaskAccess, settings_from_kwargs
-from afo_gym.envs.half_car import HalfCarSettings, HalfCarTask
-from afo_gym.envs.mass_spring_damper import MassSpringDamperSettings, MassSpringDamperTask
+from afo_gym.envs.base import AFOEnv
+from afo_gym.envs.batch import EpisodeBatch, TaskAccess, settings_from_kwargs
 
 
 class AFOVectorEnv(TaskAccess, VectorEnv):
-    """A Gymnasium VectorEnv over the batched core (subclasses name the task)."""
+    """A Gymnasium VectorEnv of ``num_envs`` episodes of the single env class ``env_cls``
+    (same keyword arguments), integrated by one batched core."""
 
-    settings_cls: type
-    task_cls: type[Task]
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
+    def __init__(self, env_cls: type[AFOEnv], num_envs: int = 1,
+                 max_episode_steps: int | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  render_mode: str | None = None, **kwargs: Any) -> None:
+        if not (isinstance(env_cls, type) and issubclass(env_cls, AFOEnv)):
+            raise ValueError(f"env_cls must be an AFOEnv subclass, got {env_cls!r}")
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
                 or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
@@ -47,11 +51,13 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
                              "SAME_STEP")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.metadata = {**self.metadata, "autoreset_mode": mode}
+        self.env_cls = env_cls
+        self.metadata = {**self.metadata, "render_fps": env_cls.metadata["render_fps"],
+                         "autoreset_mode": mode}
         self.render_mode = render_mode
         self.num_envs = int(num_envs)
-        self.settings = settings_from_kwargs(self.settings_cls, kwargs)
-        self.task = self.task_cls(self.settings)
+        self.settings = settings_from_kwargs(env_cls.settings_cls, kwargs)
+        self.task = env_cls.task_cls(self.settings)
         self.max_episode_steps = max_episode_steps
         self._batch = EpisodeBatch(self.task, self.num_envs, max_episode_steps)
         high = self.task.obs_high.astype(np.float32)
@@ -114,17 +120,3 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
         if self.render_mode is None:
             return None
         return self.task.render_frame(self._batch.sim, 0)
-
-
-class HalfCarVectorEnv(AFOVectorEnv):
-    """N copies of :class:`afo_gym.envs.half_car.HalfCarEnv` (same keyword arguments)."""
-
-    settings_cls = HalfCarSettings
-    task_cls = HalfCarTask
-
-
-class MassSpringDamperVectorEnv(AFOVectorEnv):
-    """N copies of :class:`afo_gym.envs.mass_spring_damper.MassSpringDamperEnv`."""
-
-    settings_cls = MassSpringDamperSettings
-    task_cls = MassSpringDamperTask

@@ -3,10 +3,13 @@
 State x = [z, ż, θ, θ̇, z_uf, ż_uf, z_ur, ż_ur] (heave, pitch, front and rear
 wheel), inputs u = [f_f, f_r] (actuator forces, N), road w = [z_rf, z_rr] (m).
 Body corners z_sf = x1 − a sin x3, z_sr = x1 + b sin x3.  Signs re-derived from
-force balance (see shared/spec/MODEL.md §6).  Four subsystems of order 2 with
+force balance (see docs/model.md §6).  Four subsystems of order 2 with
 outputs y = [x1, x3, x5, x7]; the road enters the wheel subsystems as the
 disturbances d1 = K_tf z_rf / m_uf, d2 = K_tr z_rr / m_ur (eq. 45).  Gravity is
 omitted, as in the paper: x = 0 is the static equilibrium.
+
+The default observer design is the paper's (47): four coupled high-gain observers, three
+triangular memberships on each of the eight estimates.
 """
 
 from __future__ import annotations
@@ -16,10 +19,16 @@ from dataclasses import astuple, dataclass
 import numpy as np
 from numba import njit
 
+from afo_gym.fuzzy import FuzzyGrid, TriangularPartition
+from afo_gym.observer import ObserverConfig
+from afo_gym.plants.base import PlantSpec, register_plant
+
 ORDERS = (2, 2, 2, 2)
 N_STATES, N_INPUTS = 8, 2
-OUTPUTS = (0, 2, 4, 6)
 STATE_NAMES = ("z", "z_dot", "theta", "theta_dot", "z_uf", "z_uf_dot", "z_ur", "z_ur_dot")
+#: Universes of the three triangles on each fuzzy input of observer (47) (x̂1 … x̂8).
+OBSERVER_RANGES = ((-0.04, 0.04), (-0.4, 0.4), (-0.04, 0.04), (-0.4, 0.4),
+                   (-0.2, 0.12), (-1.5, 1.5), (-0.2, 0.12), (-1.5, 1.5))
 
 
 @dataclass(frozen=True)
@@ -102,3 +111,25 @@ def rhs_batch(t: float, x: np.ndarray, u: np.ndarray, w: np.ndarray,
     for i in range(x.shape[0]):
         rhs(t, x[i], u[i], w[i], p, out[i])
     return out
+
+
+def observer_grid(ranges: tuple[tuple[float, float], ...] = OBSERVER_RANGES) -> FuzzyGrid:
+    """Three uniform triangles on each of the eight estimates (6561 rules)."""
+    if len(ranges) != N_STATES:
+        raise ValueError(f"ranges must give {N_STATES} (lo, hi) pairs, got {len(ranges)}")
+    return FuzzyGrid(tuple(TriangularPartition.uniform(lo, hi, 3) for lo, hi in ranges))
+
+
+def default_observer(ranges: tuple[tuple[float, float], ...] = OBSERVER_RANGES,
+                     **overrides: object) -> ObserverConfig:
+    """Observer (47): four high-gain (T1.1) subsystems, c₁ = c₂ = 50, σ = 0.1, k = 15."""
+    base = ObserverConfig(orders=ORDERS, grid=observer_grid(ranges),
+                          eta_index=tuple(range(N_STATES)), kappa="T1.1", k=15.0, c1=50.0,
+                          c2=50.0, sigma=0.1)
+    return base.replace(**overrides)
+
+
+SPEC = register_plant(PlantSpec(
+    "half_car", ORDERS, N_INPUTS, rhs, unknown_f, HalfCarParams, n_exogenous=2,
+    state_names=STATE_NAMES, input_names=("f_f", "f_r"), exogenous_names=("z_rf", "z_rr"),
+    default_observer=default_observer))

@@ -6,7 +6,8 @@
     d(t) = d_amp sin(d_freq t) exp(−d_decay t)
 
 The "unknown function" the observer learns (Fig. 4c) is the ẋ2 right-hand side
-without d(t).  One subsystem of order 2, output y = x1.
+without d(t).  One subsystem of order 2, output y = x1.  The default observer design is the
+paper's (42): the arctan sliding term T1.5 and five memberships on each of η̂ = [x̂1, x̂2, u].
 """
 
 from __future__ import annotations
@@ -16,8 +17,14 @@ from dataclasses import astuple, dataclass
 import numpy as np
 from numba import njit
 
+from afo_gym.fuzzy import FuzzyGrid, Gaussian, Sigmoid, SmoothPartition
+from afo_gym.observer import ObserverConfig
+from afo_gym.plants.base import PlantSpec, register_plant
+
 ORDERS = (2,)
 N_STATES, N_INPUTS = 2, 1
+#: μ of observer (42) (not given in the paper; the project's default).
+OBSERVER_MU = 1.0
 
 
 @dataclass(frozen=True)
@@ -61,3 +68,23 @@ def rhs(t, x, u, w, p, dx):
     M = p[0] + p[5] * np.sin(x[0])
     dx[1] += p[6] * np.sin(p[7] * t) * np.exp(-p[8] * t) / M
     dx[0] = x[1]
+
+
+def observer_grid() -> FuzzyGrid:
+    """Five membership functions A1…A5 on each of η̂ = [x̂1, x̂2, u] (125 rules)."""
+    mfs = (Sigmoid(-0.75, -18.38), Gaussian(-0.5, 0.09), Gaussian(0.0, 0.09),
+           Gaussian(0.5, 0.09), Sigmoid(0.75, 18.38))
+    return FuzzyGrid((SmoothPartition(mfs),) * 3)
+
+
+def default_observer(**overrides: object) -> ObserverConfig:
+    """Observer (42): arctan sliding term T1.5, c₁ = 8, c₂ = 120, σ = 0.3, k_o = 1000, k = 2."""
+    base = ObserverConfig(orders=ORDERS, grid=observer_grid(), eta_index=(0, 1, 2),
+                          kappa="T1.5", k=2.0, mu=OBSERVER_MU, k_o=1000.0, c1=8.0, c2=120.0,
+                          sigma=0.3)
+    return base.replace(**overrides)
+
+
+SPEC = register_plant(PlantSpec(
+    "mass_spring_damper", ORDERS, N_INPUTS, rhs, unknown_f, MassSpringDamperParams,
+    state_names=("x1", "x2"), input_names=("u",), default_observer=default_observer))

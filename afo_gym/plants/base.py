@@ -1,0 +1,161 @@
+"""The plant plug-in interface: a :class:`PlantSpec` per plant, a registry, and the dispatch stubs.
+
+A plant of the paper's class (eq. 1–3) is a stack of integrator chains of ``orders``,
+
+    ẋ = A x + B [f(x, u) + d(t, w)],   y = C x   (one measured first state per chain),
+
+given by two jitted kernels with these exact signatures:
+
+    rhs(t, x, u, w, p, dx)    # writes ẋ (n_states,) at time t, state x, input u,
+                              # exogenous input w (n_exogenous,: road, disturbance), params p
+    unknown_f(x, u, p, out)   # writes f_i (one per chain): the last-state derivatives
+                              # without the exogenous/disturbance terms (what θᵀψ learns)
+
+and a frozen parameter dataclass with ``to_array()`` (its defaults are the nominal plant).
+The compiled core reaches the kernels through :func:`plant_rhs` / :func:`plant_f` and the
+spec's tag (:mod:`afo_gym.plugins`).  A new plant is one file that builds a spec and calls
+:func:`register_plant`; nothing else changes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numba.extending import overload
+
+from afo_gym import plugins
+
+__all__ = ["PlantSpec", "register_plant", "plant_spec", "PLANTS", "plant_rhs", "plant_f"]
+
+
+@dataclass(frozen=True, eq=False)
+class PlantSpec:
+    """Everything the simulator, the envs and the tools need to know about one plant."""
+
+    name: str
+    orders: tuple[int, ...]
+    n_inputs: int
+    rhs: Callable[..., None]
+    unknown_f: Callable[..., None]
+    params_cls: type
+    n_exogenous: int = 0
+    state_names: tuple[str, ...] = ()
+    input_names: tuple[str, ...] = ()
+    exogenous_names: tuple[str, ...] = ()
+    #: ``default_observer(**overrides) -> ObserverConfig``: the plant's observer design.
+    default_observer: Callable[..., Any] | None = None
+    tag: plugins.Tag = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"name must be a non-empty string, got {self.name!r}")
+        orders = tuple(self.orders)
+        if not orders or any(isinstance(n, bool) or int(n) != n or n < 1 for n in orders):
+            raise ValueError(f"orders must be integers >= 1, got {self.orders!r}")
+        object.__setattr__(self, "orders", tuple(int(n) for n in orders))
+        for name in ("n_inputs", "n_exogenous"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+        if self.n_inputs < 1:
+            raise ValueError(f"n_inputs must be >= 1, got {self.n_inputs}")
+        for kernel in ("rhs", "unknown_f"):
+            if not hasattr(getattr(self, kernel), "py_func"):
+                raise ValueError(f"{kernel} must be a numba-jitted function (@njit)")
+        if not callable(getattr(self.params_cls, "to_array", None)):
+            raise ValueError("params_cls must be a dataclass with a to_array() method")
+        names = {"state_names": self.n_states, "input_names": self.n_inputs,
+                 "exogenous_names": self.n_exogenous}
+        for attr, size in names.items():
+            given = tuple(getattr(self, attr))
+            default = tuple(f"{attr[0]}{i + 1}" for i in range(size))
+            if given and len(given) != size:
+                raise ValueError(f"{attr} must have {size} names, got {len(given)}")
+            object.__setattr__(self, attr, given or default)
+        tag = plugins.register("plant", self.name, self, self.rhs, self.unknown_f)
+        object.__setattr__(self, "tag", tag)
+
+    @property
+    def n_states(self) -> int:
+        return sum(self.orders)
+
+    @property
+    def n_subsystems(self) -> int:
+        return len(self.orders)
+
+    @property
+    def output_index(self) -> np.ndarray:
+        """The measured states: the first state of each chain, y = [x_i, …]."""
+        return np.concatenate([[0], np.cumsum(self.orders)[:-1]]).astype(np.int64)
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        return tuple(self.state_names[i] for i in self.output_index)
+
+    def params_array(self, params: Any = None) -> np.ndarray:
+        """The parameter vector of ``params`` (a ``params_cls`` instance; None: nominal)."""
+        if params is None:
+            params = self.params_cls()
+        if not isinstance(params, self.params_cls):
+            raise ValueError(f"params must be a {self.params_cls.__name__}, got {params!r}")
+        return np.asarray(params.to_array(), dtype=float)
+
+    def observer(self, **overrides: Any) -> Any:
+        """The plant's default observer design with ``overrides`` applied."""
+        if self.default_observer is None:
+            raise ValueError(f"plant {self.name!r} has no default observer; give one")
+        return self.default_observer(**overrides)
+
+
+#: Every registered plant by name.
+PLANTS: dict[str, PlantSpec] = {}
+
+
+def register_plant(spec: PlantSpec) -> PlantSpec:
+    """Make ``spec`` known by its name (a later spec of the same name replaces it)."""
+    if not isinstance(spec, PlantSpec):
+        raise ValueError(f"not a PlantSpec: {spec!r}")
+    PLANTS[spec.name] = spec
+    return spec
+
+
+def plant_spec(plant: str | PlantSpec) -> PlantSpec:
+    """The spec of a registered plant name, or ``plant`` itself."""
+    if isinstance(plant, PlantSpec):
+        return plant
+    if plant not in PLANTS:
+        raise ValueError(f"unknown plant {plant!r}; registered: {sorted(PLANTS)}")
+    return PLANTS[plant]
+
+
+# Dispatch stubs: called by the compiled core with a plant's tag first.
+
+def plant_rhs(tag, t, x, u, w, p, dx):  # pragma: no cover - compiled only
+    """ẋ of the plant named by ``tag`` (see the module docstring)."""
+    raise TypeError("plant_rhs is only callable from compiled code")
+
+
+def plant_f(tag, x, u, p, out):  # pragma: no cover - compiled only
+    """f_i of the plant named by ``tag``."""
+    raise TypeError("plant_f is only callable from compiled code")
+
+
+@overload(plant_rhs)
+def _plant_rhs(tag, t, x, u, w, p, dx):
+    spec = plugins.lookup(tag, "plant")
+    if spec is not None:
+        fn = spec.rhs
+        return lambda tag, t, x, u, w, p, dx: fn(t, x, u, w, p, dx)
+    return None
+
+
+@overload(plant_f)
+def _plant_f(tag, x, u, p, out):
+    spec = plugins.lookup(tag, "plant")
+    if spec is not None:
+        fn = spec.unknown_f
+        return lambda tag, x, u, p, out: fn(x, u, p, out)
+    return None

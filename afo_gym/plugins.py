@@ -1,0 +1,110 @@
+"""Compile-time plug-ins: how a plant, an in-loop controller or a task reaches the compiled core.
+
+The core (:mod:`afo_gym.sim`) is written once against small kernel interfaces (a plant's
+right-hand side, a controller's law, a task's reward).  Each plug-in carries a :class:`Tag`,
+a Python object whose numba type names the plug-in; the core calls a *dispatch stub* such as
+:func:`afo_gym.plants.base.plant_rhs` with the tag as first argument, and numba resolves the
+stub to the plug-in's own jitted function while it compiles the core for that tag type (an
+``@overload`` that looks the tag up in the registry).  So a new plant is one file, the core
+keeps its per-call cost, and the compiled core is cached across processes.
+
+A tag's type includes a fingerprint of the source of the module(s) that define the plug-in's
+kernels: editing a plug-in gives a new type, so numba compiles anew instead of reusing a
+cached core with the old kernel inlined (numba's own cache check only looks at the file of
+the cached function).
+
+:func:`entry_point` resolves a dispatcher to its compiled function for a fixed set of argument
+types once, so that a hot loop (an env step) skips numba's per-call type dispatch.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+from collections.abc import Callable
+from typing import Any
+
+import numba
+from numba import types
+from numba.extending import NativeValue, models, register_model, typeof_impl, unbox
+
+__all__ = ["Tag", "TagType", "entry_point", "fingerprint", "lookup", "register"]
+
+
+class TagType(types.Type):
+    """The numba type of a :class:`Tag`: one per (kind, name, fingerprint)."""
+
+    def __init__(self, kind: str, name: str, digest: str) -> None:
+        self.kind, self.plugin, self.digest = kind, name, digest
+        super().__init__(name=f"Tag[{kind}:{name}:{digest}]")
+
+
+register_model(TagType)(models.OpaqueModel)
+
+
+@unbox(TagType)
+def _unbox_tag(typ, obj, c):  # a tag carries no run-time data
+    return NativeValue(c.context.get_dummy_value())
+
+
+class Tag:
+    """The compile-time identity of a plug-in (``kind`` "plant", "controller" or "task")."""
+
+    def __init__(self, kind: str, name: str, digest: str) -> None:
+        self.kind, self.name, self.digest = kind, name, digest
+        self.numba_type = TagType(kind, name, digest)
+
+    def __repr__(self) -> str:
+        return f"Tag({self.kind!r}, {self.name!r}, {self.digest!r})"
+
+    def __reduce__(self):
+        return Tag, (self.kind, self.name, self.digest)
+
+
+@typeof_impl.register(Tag)
+def _typeof_tag(val: Tag, c: Any) -> TagType:
+    return val.numba_type
+
+
+_REGISTRY: dict[tuple[str, str, str], Any] = {}
+
+
+def fingerprint(*kernels: Callable) -> str:
+    """A short hash of the source files (or code) that define ``kernels`` (jitted or not)."""
+    h = hashlib.sha1()
+    for k in kernels:
+        fn = getattr(k, "py_func", k)
+        try:
+            h.update(open(inspect.getsourcefile(fn) or "", "rb").read())  # noqa: SIM115
+        except (OSError, TypeError):
+            code = fn.__code__
+            h.update(code.co_code + repr(code.co_consts).encode())
+        h.update(fn.__qualname__.encode())
+    return h.hexdigest()[:12]
+
+
+def register(kind: str, name: str, plugin: Any, *kernels: Callable) -> Tag:
+    """Register ``plugin`` (an object with the kernels as attributes) and return its tag."""
+    tag = Tag(kind, name, fingerprint(*kernels))
+    _REGISTRY[(kind, name, tag.digest)] = plugin
+    return tag
+
+
+def lookup(tag_type: Any, kind: str) -> Any:
+    """The plug-in registered for ``tag_type`` (a :class:`TagType` of ``kind``), or None."""
+    if isinstance(tag_type, TagType) and tag_type.kind == kind:
+        return _REGISTRY.get((kind, tag_type.plugin, tag_type.digest))
+    return None
+
+
+def entry_point(dispatcher: Any, *args: Any) -> Callable:
+    """The compiled function of ``dispatcher`` for the types of ``args`` (compiled, or loaded
+    from numba's cache, on the first request).
+
+    Calling it skips numba's per-call typing of every argument, so every later call MUST pass
+    arguments of exactly these types (same dtypes, dimensions, layouts, tags).
+    """
+    sig = tuple(numba.typeof(a) for a in args)
+    if sig not in dispatcher.overloads:
+        dispatcher.compile(sig)
+    return dispatcher.overloads[sig].entry_point
