@@ -1,0 +1,7 @@
+"""``python -m afo_gym <command>``: the same as ``afo-gym <command>``."""
+
+import sys
+
+from afo_gym.cli import main
+
+sys.exit(main())
