@@ -148,9 +148,14 @@ class DenseReference:
                                    np.zeros_like(self.I))
             y = X[self.out_idx] + noise
             g = dt * m.a_implicit[q, q]
-            e1 = self._solve(R[self.out_idx] - y, g * self.L[self.out_idx].diagonal()) \
-                if g else R[self.out_idx] - y
-            fi = self.corrective(e1)
+            r = R[self.out_idx] - y
+            if g:  # κ from the stage equation e + c κ = r itself (set-valued sign: e = 0)
+                c = g * self.L[self.out_idx].diagonal()
+                e1 = self._solve(r, c)
+                fi = -self.L @ ((r - e1) / c)
+            else:
+                e1 = r
+                fi = self.corrective(e1)
             XH = R + g * fi
             node = m.nodes[q]
             dx, dxh, dI = self.explicit(t + node * dt, X, XH, II, u, self._road(node), noise)

@@ -153,7 +153,7 @@ def kappa_value(base, term, e, mu, k_o, eps0, p):
 
 
 #: Newton iterations of :func:`kappa_solve` before a solve counts as failed.
-SOLVE_MAX_ITER = 60
+SOLVE_MAX_ITER = 100
 
 
 @njit(cache=True, inline="always")
@@ -192,6 +192,13 @@ def kappa_solve(base, term, r, c, mu, k_o, eps0, p):
         if term == 2 or term == 4:  # concave g: start left of the root
             gmax = 1.0 if term == 2 else 0.5 * np.pi
             z = max(z, (ar - m * gmax) / a)
+        elif term == 3:  # convex up to the clip: start right of the root
+            knee = SINH_ARG_MAX / k_o
+            if ar >= a * knee + m * np.sinh(SINH_ARG_MAX):  # root beyond the clip: linear
+                return s * (ar - m * np.sinh(SINH_ARG_MAX)) / a, \
+                    kappa_value(base, term, s * (ar - m * np.sinh(SINH_ARG_MAX)) / a, mu, k_o,
+                                eps0, p), True
+            z = min(z, knee, np.arcsinh(ar / m) / k_o)
         z = min(max(z, lo), hi)
         ok = False
         for _ in range(SOLVE_MAX_ITER):
@@ -374,14 +381,20 @@ class ObserverConfig:
         """κ'(0), the slope of the corrective term at ẽ1 = 0 (inf for the non-smooth ones)."""
         return self.variant.slope(self.mu, self.k_o, self.eps0, self.p)
 
-    def stable_step(self) -> float:
-        """A step that keeps explicit RK4 stable on the linearised error dynamics.
+    def stable_step(self, method: str = "rk4") -> float:
+        """A step that keeps ``method`` stable on the linearised error dynamics.
 
-        The corrective term contributes an eigenvalue ≈ −L_1 κ'(0) (L_1 = n·k, the first
-        gain); RK4's real stability limit is |λ dt| < 2.78, so this returns 2 / (L_1 κ'(0)).
-        Non-smooth terms (sign, powers < 1) have no such step: they chatter by design
-        (``inf`` is returned).  See docs/model.md §7.
+        Explicit methods: the corrective term contributes an eigenvalue ≈ −L_1 κ'(0)
+        (L_1 = n·k, the first gain); RK4's real stability limit is |λ dt| < 2.78, so this
+        returns 2 / (L_1 κ'(0)).  Non-smooth terms (sign, powers < 1) have no such step:
+        they chatter by design (``inf`` is returned).  ``"imex"`` treats the corrective term
+        implicitly, which removes κ'(0) from the limit; what is left is the explicit chain
+        shift on the observer's time scale 1/k: stable for dt·k < 2.85 for chains of order
+        ≤ 4 whatever κ'(0) (tests/test_imex.py), so this returns 2/k (inf for chains of
+        order 1, which are unconditionally stable).  See docs/model.md §7–8.
         """
+        if method == "imex":
+            return 2.0 / self.k if max(self.orders) > 1 else np.inf
         stiffness = max(self.orders) * self.k * self.corrective_slope()
         return 2.0 / stiffness if np.isfinite(stiffness) else np.inf
 

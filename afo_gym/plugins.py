@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import inspect
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numba
@@ -75,7 +76,7 @@ def fingerprint(*kernels: Callable) -> str:
     for k in kernels:
         fn = getattr(k, "py_func", k)
         try:
-            h.update(open(inspect.getsourcefile(fn) or "", "rb").read())  # noqa: SIM115
+            h.update(Path(inspect.getsourcefile(fn) or "").read_bytes())
         except (OSError, TypeError):
             code = fn.__code__
             h.update(code.co_code + repr(code.co_consts).encode())

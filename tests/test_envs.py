@@ -293,15 +293,22 @@ def test_termination_is_charged_for_the_skipped_steps():
     assert info["reward_termination"] < others  # ending early costs more than a bad step
 
 
-def test_stiff_corrective_term_gets_a_stable_step_and_stays_in_the_envelope():
-    """T1.5 (arctan, k_o = 1000) is unstable at 2.5 ms (|λ dt| ≈ 75); dt=None refines it."""
-    env = gym.make("AFO-HalfCar-v0", kappa="T1.5")
-    task = env.unwrapped.task
-    assert task.dt <= task.observer.stable_step() and task.substeps * task.dt == \
-        pytest.approx(0.005)
-    _, infos = rollout(env, BacksteppingController.from_env(env))
-    assert len(infos) == 1000 and not infos[-1]["observer_diverged"]
-    coarse = gym.make("AFO-HalfCar-v0", kappa="T1.5", dt=0.0025)
+def test_stiff_corrective_term_gets_imex_or_a_stable_rk4_step():
+    """T1.5 (arctan, k_o = 1000) is unstable for RK4 at 2.5 ms (|λ dt| ≈ 75): dt=None picks
+    the IMEX integrator at 2.5 ms, method="rk4" refines the step to stable_step(), and RK4
+    forced to 2.5 ms sends law (46) out of the envelope.  The default T1.1 keeps RK4."""
+    assert gym.make("AFO-HalfCar-v0").unwrapped.task.method == "rk4"
+    auto = gym.make("AFO-HalfCar-v0", kappa="T1.5")
+    task = auto.unwrapped.task
+    assert task.method == "imex" and task.dt == pytest.approx(0.0025)
+    explicit = gym.make("AFO-HalfCar-v0", kappa="T1.5", method="rk4")
+    task = explicit.unwrapped.task
+    assert task.method == "rk4" and task.dt <= task.observer.stable_step()
+    assert task.substeps * task.dt == pytest.approx(0.005)
+    for env in (auto, explicit):
+        _, infos = rollout(env, BacksteppingController.from_env(env))
+        assert len(infos) == 1000 and not infos[-1]["observer_diverged"]
+    coarse = gym.make("AFO-HalfCar-v0", kappa="T1.5", dt=0.0025, method="rk4")
     _, infos_coarse = rollout(coarse, BacksteppingController.from_env(coarse))
     assert len(infos_coarse) < 1000  # at the coarse step law (46) leaves the envelope
 

@@ -60,7 +60,7 @@ class EnvSettings:
     observe: str = "estimate"
     control_period: float = 0.005
     dt: float | None = None
-    method: str = "rk4"
+    method: str | None = None
     max_force: float = 1.0
     noise_std: float = 0.0
     init_state_std: float = 0.0
@@ -78,7 +78,8 @@ class EnvSettings:
 
     def __post_init__(self) -> None:
         check_choice("observe", self.observe, OBSERVE_MODES)
-        check_choice("method", self.method, tuple(METHODS))
+        if self.method is not None:
+            check_choice("method", self.method, tuple(METHODS))
         period = check_number("control_period", self.control_period, 0.0)
         if self.dt is not None:
             dt = check_number("dt", self.dt, 0.0, period)
@@ -97,16 +98,35 @@ class EnvSettings:
                 if n in own and getattr(self, n) is not None}
 
 
-def resolve_step(settings: Any, observer: ObserverConfig, default_dt: float) -> tuple[float, int]:
-    """(dt, substeps per control period).  ``dt=None`` picks ``default_dt``, refined to the
-    observer's :meth:`~afo_gym.observer.ObserverConfig.stable_step` for stiff corrective
-    terms, rounded so that a whole number of steps fills the control period."""
+#: The most integration steps an env takes per control period (beyond: a clear error).
+MAX_SUBSTEPS = 1000
+
+
+def resolve_step(settings: Any, observer: ObserverConfig, default_dt: float
+                 ) -> tuple[str, float, int]:
+    """(method, dt, substeps per control period) of an env.
+
+    ``method=None`` (the default) picks the integrator the corrective term needs: ``"imex"``
+    (the output injection implicit) when κ is non-smooth or stiffer than RK4 can take at the
+    step (:meth:`~afo_gym.observer.ObserverConfig.stable_step` below it), ``"rk4"``
+    otherwise.  ``dt=None`` takes ``default_dt`` (at most the control period), refined to the
+    chosen method's stable step; the step is rounded so that a whole number of steps fills
+    the control period.
+    """
     period = settings.control_period
-    dt = settings.dt
-    if dt is None:
-        dt = min(default_dt, observer.stable_step())
+    dt = min(default_dt, period) if settings.dt is None else settings.dt
+    method = settings.method
+    if method is None:
+        stiff = observer.variant.kind == "sliding, non-smooth" or observer.stable_step() < dt
+        method = "imex" if stiff else "rk4"
+    if settings.dt is None:
+        dt = min(dt, observer.stable_step(method))
     substeps = max(1, int(np.ceil(period / dt - 1e-9)))
-    return period / substeps, substeps
+    if substeps > MAX_SUBSTEPS:
+        raise ValueError(f"the observer needs a step of {dt:.3g} s with method={method!r}: "
+                         f"{substeps} steps per control period of {period:g} s, more than "
+                         f"{MAX_SUBSTEPS}; lower k (or κ's slope), or use method='imex'")
+    return method, period / substeps, substeps
 
 
 def scale_range(name: str, value: Any) -> tuple[float, float]:

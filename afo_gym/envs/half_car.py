@@ -113,8 +113,8 @@ class HalfCarTask(Task):
         self.nominal_params = HalfCarParams()
         self.plant = half_car.SPEC
         self.observer = s.observer()
-        self.observe, self.method = s.observe, s.method
-        self.dt, self.substeps = resolve_step(s, self.observer, DEFAULT_DT)
+        self.observe = s.observe
+        self.method, self.dt, self.substeps = resolve_step(s, self.observer, DEFAULT_DT)
         self.max_force = np.full(2, s.max_force)
         self.noise_std = s.noise_std
         self.termination_penalty = s.termination_penalty

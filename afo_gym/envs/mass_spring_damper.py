@@ -27,7 +27,7 @@ from afo_gym.sim import Simulator
 STATE_HIGH = np.array([10.0, 40.0])
 REFERENCES = ("zero", "square", "sine")
 #: RK4 step when ``dt=None`` and the corrective term is not stiffer (docs/model.md §7).
-DEFAULT_DT = 5e-4
+DEFAULT_DT = 5e-3
 
 
 @dataclass(frozen=True)
@@ -111,8 +111,8 @@ class MassSpringDamperTask(Task):
             d_amp=MassSpringDamperParams.d_amp if s.disturbance else 0.0)
         self.plant = mass_spring_damper.SPEC
         self.observer = self.plant.observer(**s.observer_kwargs())
-        self.observe, self.method = s.observe, s.method
-        self.dt, self.substeps = resolve_step(s, self.observer, DEFAULT_DT)
+        self.observe = s.observe
+        self.method, self.dt, self.substeps = resolve_step(s, self.observer, DEFAULT_DT)
         self.max_force = np.full(1, s.max_force)
         self.noise_std = s.noise_std
         self.termination_penalty = s.termination_penalty

@@ -99,8 +99,8 @@ class PlantTask(Task):
         self.plant = plant_spec(s.plant)
         self.nominal_params = s.params if s.params is not None else self.plant.params_cls()
         self.observer = self.plant.observer(**s.observer_kwargs())
-        self.observe, self.method = s.observe, s.method
-        self.dt, self.substeps = resolve_step(s, self.observer, s.control_period)
+        self.observe = s.observe
+        self.method, self.dt, self.substeps = resolve_step(s, self.observer, s.control_period)
         n = self.plant.n_states
         self.max_force = np.full(self.plant.n_inputs, s.max_force)
         self.noise_std = s.noise_std
