@@ -78,7 +78,7 @@ def control_law(tag, t, x, u_ext, p, u):  # pragma: no cover - compiled only
     raise TypeError("control_law is only callable from compiled code")
 
 
-@overload(control_law)
+@overload(control_law, jit_options={"_nrt": False})
 def _control_law(tag, t, x, u_ext, p, u):
     spec = plugins.lookup(tag, "controller")
     if spec is not None:
@@ -103,7 +103,7 @@ class BacksteppingGains:
         return np.array([self.c1, self.c2, self.kappa])
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def errors_scalar(x, p, g):
     """Backstepping errors (z1, z2) of law (46) at state ``x``."""
     ms, muf, mur, a, b, Ktf, Ktr = p[0], p[1], p[2], p[4], p[5], p[10], p[11]
@@ -116,7 +116,7 @@ def errors_scalar(x, p, g):
     return z1, z2
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def force_scalar(x, p, g, u):
     """Actuator forces [u1, u2] (N) of law (46) at state ``x``."""
     ms, a, b, kf, kr, Bf, Br, Ktf, Ktr = (p[0], p[4], p[5], p[6], p[7], p[8], p[9], p[10],
@@ -169,20 +169,20 @@ def backstepping_errors(x: np.ndarray, params: HalfCarParams | None = None,
 
 # The built-in in-loop laws.
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _hold(t, x, u_ext, p, u):
     """u = u_ext (held over the step)."""
     for i in range(u.shape[0]):
         u[i] = u_ext[i]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _square_wave(t, x, u_ext, p, u):
     """u = ±p[0], +p[0] for the first half of each period p[1] (Example 1's input)."""
     u[0] = p[0] if (t % p[1]) < 0.5 * p[1] else -p[0]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _backstepping(t, x, u_ext, p, u):
     """Law (46) with plant constants p[:12] and gains p[12:15]."""
     force_scalar(x, p[:12], p[12:15], u)

@@ -243,15 +243,18 @@ class FuzzyGrid:
 
 
 # ---------------------------------------------------------------------------
-# Compiled helpers used by the simulator core (one sample at a time).
+# Compiled helpers used by the simulator core.  They take whole arrays and a row index
+# rather than views: a view costs numba two atomic reference-count updates, which in the
+# core's inner loops cost more than the arithmetic.
 
 
-@njit(cache=True, inline="always")
-def input_memberships(fzi, fzf, j, eta_j, vals):
-    """Normalised memberships of input j into row j of ``vals`` (p, m_max); returns the first
-    active index.
+@njit(cache=True, _nrt=False)
+def input_memberships(fzi, fzf, j, eta_j, vals, q):
+    """Normalised memberships of input j into ``vals[q, j]`` (vals: (rows, p, m_max));
+    returns the first active index.
 
-    The active memberships are ``vals[j, :2]`` for a triangular partition, all m_j otherwise.
+    The active memberships are ``vals[q, j, :2]`` for a triangular partition, all m_j
+    otherwise.
     """
     e = min(max(eta_j, fzf[j, 0]), fzf[j, 1])
     m = fzi[j, 1]
@@ -261,8 +264,8 @@ def input_memberships(fzi, fzf, j, eta_j, vals):
         while i < m - 2 and e > fzf[j, 3 + i]:
             i += 1
         w = (e - fzf[j, 2 + i]) / (fzf[j, 3 + i] - fzf[j, 2 + i])
-        vals[j, 0] = 1.0 - w
-        vals[j, 1] = w
+        vals[q, j, 0] = 1.0 - w
+        vals[q, j, 1] = w
         return i
     total = 0.0
     for i in range(m):
@@ -271,26 +274,28 @@ def input_memberships(fzi, fzf, j, eta_j, vals):
             v = np.exp(-((e - c) ** 2) / wb)
         else:
             v = 1.0 / (1.0 + np.exp(-wb * (e - c)))
-        vals[j, i] = v
+        vals[q, j, i] = v
         total += v
     for i in range(m):
-        vals[j, i] /= total
+        vals[q, j, i] /= total
     return 0
 
 
-@njit(cache=True)
-def cell_memberships(fzi, fzf, eta, starts, lens, vals):
-    """Per-input factors of ψ(η): first active index, count and values of each input.
+@njit(cache=True, _nrt=False)
+def cell_memberships(fzi, fzf, eta, q, starts, lens, vals):
+    """Per-input factors of ψ(η) into row q: first active index, count and values of each
+    input.
 
-    ``starts``, ``lens`` (p,) and ``vals`` (p, m_max) are filled; the active rules of ψ(η)
-    are the Kronecker product of the ``vals[j, :lens[j]]`` (see :func:`kron_rows`).
+    ``starts[q]``, ``lens[q]`` (rows, p) and ``vals[q]`` (rows, p, m_max) are filled; the
+    active rules of ψ(η) are the Kronecker product of the ``vals[q, j, :lens[q, j]]`` (see
+    :func:`kron_rows`).
     """
     for j in range(eta.shape[0]):
-        starts[j] = input_memberships(fzi, fzf, j, eta[j], vals)
-        lens[j] = 2 if fzi[j, 0] == PART_TRIANGULAR else fzi[j, 1]
+        starts[q, j] = input_memberships(fzi, fzf, j, eta[j], vals, q)
+        lens[q, j] = 2 if fzi[j, 0] == PART_TRIANGULAR else fzi[j, 1]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def kron_rows(fzi, starts, lens, idx):
     """Rule indices of the cell (Kronecker order, last input fastest); returns their count."""
     n = 1
@@ -311,37 +316,38 @@ def kron_rows(fzi, starts, lens, idx):
     return n
 
 
-@njit(cache=True)
-def kron_weights(lens, vals, w):
-    """ψ at the cell's rules (same order as :func:`kron_rows`): products of the factors."""
+@njit(cache=True, _nrt=False)
+def kron_weights(lens, vals, q, j0, j1, w):
+    """ψ at the cell's rules over inputs j0..j1-1 of row q (same order as
+    :func:`kron_rows`) into ``w[q]``: products of the factors; returns their count."""
     n = 1
-    w[0] = 1.0
-    for j in range(lens.shape[0]):
-        lj = lens[j]
+    w[q, 0] = 1.0
+    for j in range(j0, j1):
+        lj = lens[q, j]
         if lj == 2:  # triangular: unrolled
-            v0, v1 = vals[j, 0], vals[j, 1]
+            v0, v1 = vals[q, j, 0], vals[q, j, 1]
             for r in range(n - 1, -1, -1):
-                base = w[r]
-                w[2 * r + 1] = base * v1
-                w[2 * r] = base * v0
+                base = w[q, r]
+                w[q, 2 * r + 1] = base * v1
+                w[q, 2 * r] = base * v0
         else:
             for r in range(n - 1, -1, -1):
-                base = w[r]
+                base = w[q, r]
                 for c in range(lj - 1, -1, -1):
-                    w[r * lj + c] = base * vals[j, c]
+                    w[q, r * lj + c] = base * vals[q, j, c]
         n *= lj
     return n
 
 
-@njit(cache=True, inline="always")
-def psi_dot(starts1, lens1, vals1, starts2, lens2, vals2):
-    """ψ(η)ᵀψ(η') from the per-input factors (ψ is a Kronecker product)."""
+@njit(cache=True, _nrt=False)
+def psi_dot(starts, lens, vals, a, b):
+    """ψ(η_a)ᵀψ(η_b) from the per-input factors of rows a and b (ψ is a Kronecker product)."""
     prod = 1.0
-    for j in range(starts1.shape[0]):
+    for j in range(starts.shape[1]):
         s = 0.0
-        for c1 in range(lens1[j]):
-            c2 = starts1[j] + c1 - starts2[j]
-            if 0 <= c2 < lens2[j]:
-                s += vals1[j, c1] * vals2[j, c2]
+        for c1 in range(lens[a, j]):
+            c2 = starts[a, j] + c1 - starts[b, j]
+            if 0 <= c2 < lens[b, j]:
+                s += vals[a, j, c1] * vals[b, j, c2]
         prod *= s
     return prod

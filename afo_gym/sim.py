@@ -113,16 +113,16 @@ def _cell_shape(fzi):
     return lens, n, split, na
 
 
-@njit(cache=True, inline="always")
-def _cell_moved(cell, starts):
-    """Whether the active cell ``starts`` differs from the loaded one ``cell``."""
+@njit(cache=True, _nrt=False)
+def _cell_moved(cell, starts, q):
+    """Whether the active cell ``starts[q]`` differs from the loaded one ``cell``."""
     for j in range(cell.shape[0]):
-        if cell[j] != starts[j]:
+        if cell[j] != starts[q, j]:
             return True
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _move_block(Jb, block, cell, fzi, lens, rows, store):
     """Copy J's rows of ``cell`` into the lane-major ``block`` (or back, with ``store``);
     ``rows`` is scratch for their indices."""
@@ -140,13 +140,14 @@ def _move_block(Jb, block, cell, fzi, lens, rows, store):
                 block[g, r] = Jb[jr, g]
 
 
-@njit(cache=True)
-def _switch_cell(Jb, block, cell, new, fzi, lens, rows, store):
-    """Make ``block`` hold J at the cell ``new``, writing the loaded cell back first when
-    ``store`` (the block, not J, is current for the loaded cell's rules)."""
+@njit(cache=True, _nrt=False)
+def _switch_cell(Jb, block, cell, starts, q, fzi, lens, rows, store):
+    """Make ``block`` hold J at the cell ``starts[q]``, writing the loaded cell back first
+    when ``store`` (the block, not J, is current for the loaded cell's rules)."""
     if store and cell[0] >= 0:
         _move_block(Jb, block, cell, fzi, lens, rows, True)
-    cell[:] = new
+    for j in range(cell.shape[0]):
+        cell[j] = starts[q, j]
     _move_block(Jb, block, cell, fzi, lens, rows, False)
 
 
@@ -162,7 +163,7 @@ def _flush_blocks(J, blocks, cells, fzi, invalidate):
                 cells[bi, 0] = -1
 
 
-@njit(cache=True, fastmath=_SIMD)
+@njit(cache=True, fastmath=_SIMD, _nrt=False)
 def _psi_cell(wa, wb, psi, q):
     """ψ of stage q on the cell, psi[q] = wa[q] ⊗ wb[q] (rule order of :func:`kron_rows`)."""
     nb = wb.shape[1]
@@ -172,7 +173,7 @@ def _psi_cell(wa, wb, psi, q):
             psi[q, a * nb + b] = w * wb[q, b]
 
 
-@njit(cache=True, fastmath=_SIMD)
+@njit(cache=True, fastmath=_SIMD, _nrt=False)
 def _gather_block(block, psi, q, out):
     """out[i] = Σ_r block[i, r] psi[q, r] for every lane i (four lanes per pass over ψ)."""
     n = psi.shape[1]
@@ -187,34 +188,31 @@ def _gather_block(block, psi, q, out):
         out[g], out[g + 1], out[g + 2], out[g + 3] = s0, s1, s2, s3
 
 
-@njit(cache=True, fastmath=_SIMD)
-def _add_block(block, psi, coef, m0, m1, dv, jsq):
-    """block[i, r] += Σ_{m0 ≤ m < m1} coef[m, i] ψ_m,r; jsq[i] += the change of ‖J_i‖²
-    (``dv`` is scratch of the block's shape)."""
+@njit(cache=True, fastmath=_SIMD, _nrt=False)
+def _add_block(block, psi, coef, m0, m1, dv, aux, bi):
+    """block[i, r] += Σ_{m0 ≤ m < m1} coef[m, i] ψ_m,r; aux[bi, 2 + i] (‖J_i‖²) += the
+    change (``dv`` is scratch of the block's shape)."""
     n = psi.shape[1]
-    for i in range(jsq.shape[0]):
-        d = dv[i]
+    for i in range(aux.shape[1] - 2):
         c = coef[m0, i]
-        p = psi[m0]
         for r in range(n):
-            d[r] = c * p[r]
+            dv[i, r] = c * psi[m0, r]
         for m in range(m0 + 1, m1):
             c = coef[m, i]
-            p = psi[m]
             for r in range(n):
-                d[r] += c * p[r]
-        row = block[i]
+                dv[i, r] += c * psi[m, r]
         q = 0.0
         for r in range(n):
-            v = d[r]
-            o = row[r]
-            row[r] = o + v
+            v = dv[i, r]
+            o = block[i, r]
+            block[i, r] = o + v
             q += v * (2.0 * o + v)
-        jsq[i] += q
+        aux[bi, 2 + i] += q
 
 
 # ---------------------------------------------------------------------------------------------
-# The step, stage by stage
+# The step, stage by stage.  Hot loops index whole arrays (a view costs two atomic
+# reference-count updates in numba, more than the arithmetic it serves).
 
 
 @njit(cache=True)
@@ -242,24 +240,80 @@ def _pi_coefficients(tab, dt, leak):
 
 
 @njit(cache=True)
-def _workspace(ns, nx, nu, nw, nsub, p, mmax, nact, na, lanes):
-    """Scratch arrays of one call of the core (shared by the elements it integrates)."""
-    f = (np.empty((ns, nx)), np.empty((ns, nx)), np.empty((ns, nx)), np.empty(nx),
-         np.empty(nx), np.empty(nx), np.empty(nu), np.empty(nw), np.empty(p),
-         np.zeros((ns, p, mmax)), np.zeros((ns, na)), np.zeros((ns, nact // na)),
-         np.zeros((ns, nact)), np.zeros((lanes, nact)), np.zeros((ns, lanes)), np.zeros(ns),
-         np.empty(nsub), np.empty(nsub), np.zeros(lanes), np.empty(nsub),
-         np.zeros((ns, lanes)))
-    i = (np.zeros((ns, p), np.int64), np.zeros((ns, p), np.int64), np.zeros(nact, np.int64))
-    return f, i
+def _pi_table(tab, dt, leak):
+    """[alpha | beta] of :func:`_pi_coefficients` as one (ns + 1, ns + 1) array."""
+    alpha, beta = _pi_coefficients(tab, dt, leak)
+    out = np.empty((alpha.shape[0], alpha.shape[0]))
+    out[:, 0] = alpha
+    out[:, 1:] = beta
+    return out
 
 
-@njit(cache=True, inline="always")
-def _stage_values(q, dt, tab, xb, xhb, kx, kxe, kxi, X, R):
+def _work_sizes(ns: int, nx: int, nu: int, nw: int, nsub: int, p: int, mmax: int, nact: int,
+                na: int, lanes: int, npp: int) -> tuple[tuple[int, ...], int]:
+    """Float sizes of the scratch arrays :func:`_carve` cuts (in its order), and the ints."""
+    floats = (ns * nx, ns * nx, ns * nx, nx, nx, nx, nu, nw, p, ns * p * mmax, ns * na,
+              ns * (nact // na), ns * nact, lanes * nact, ns * lanes, ns, nsub, nsub, lanes,
+              nsub, ns * lanes, nx, nx, nu, npp)
+    return floats, 2 * ns * p + nact
+
+
+@njit(cache=True, _nrt=False)
+def _carve(wf, wi, ns, nx, nu, nw, nsub, p, mmax, nact, na, lanes, npp):
+    """The scratch arrays of one call of the core, cut from the float and int buffers
+    ``wf``, ``wi`` (sizes of :func:`_work_sizes`).  Per stage q: kx, kxe, kxi (the plant's,
+    the observer's explicit and implicit derivatives), the fuzzy factors and ψ, the forcing
+    G; per step: X, R, XH (stage values), u, w, η̂, ẽ1, θᵀψ, Jᵀψ, f, the PI update's coef
+    and dv, DX/XF/UX/pb (the plug-ins' arguments)."""
+    o = 0
+    kx = wf[o:o + ns * nx].reshape((ns, nx))
+    o += ns * nx
+    kxe = wf[o:o + ns * nx].reshape((ns, nx))
+    o += ns * nx
+    kxi = wf[o:o + ns * nx].reshape((ns, nx))
+    o += ns * nx
+    X, R, XH = wf[o:o + nx], wf[o + nx:o + 2 * nx], wf[o + 2 * nx:o + 3 * nx]
+    o += 3 * nx
+    u, w, eta = wf[o:o + nu], wf[o + nu:o + nu + nw], wf[o + nu + nw:o + nu + nw + p]
+    o += nu + nw + p
+    vals = wf[o:o + ns * p * mmax].reshape((ns, p, mmax))
+    o += ns * p * mmax
+    wa = wf[o:o + ns * na].reshape((ns, na))
+    o += ns * na
+    nb = nact // na
+    wb = wf[o:o + ns * nb].reshape((ns, nb))
+    o += ns * nb
+    psi = wf[o:o + ns * nact].reshape((ns, nact))
+    o += ns * nact
+    dv = wf[o:o + lanes * nact].reshape((lanes, nact))
+    o += lanes * nact
+    G = wf[o:o + ns * lanes].reshape((ns, lanes))
+    o += ns * lanes
+    pd = wf[o:o + ns]
+    o += ns
+    e1, fhat = wf[o:o + nsub], wf[o + nsub:o + 2 * nsub]
+    o += 2 * nsub
+    gather = wf[o:o + lanes]
+    o += lanes
+    ftrue = wf[o:o + nsub]
+    o += nsub
+    coef = wf[o:o + ns * lanes].reshape((ns, lanes))
+    o += ns * lanes
+    DX, XF, UX, pb = wf[o:o + nx], wf[o + nx:o + 2 * nx], wf[o + 2 * nx:o + 2 * nx + nu], \
+        wf[o + 2 * nx + nu:o + 2 * nx + nu + npp]
+    starts = wi[:ns * p].reshape((ns, p))
+    lens = wi[ns * p:2 * ns * p].reshape((ns, p))
+    rows = wi[2 * ns * p:2 * ns * p + nact]
+    return ((kx, kxe, kxi, X, R, XH, u, w, eta, vals, wa, wb, psi, dv, G, pd, e1, fhat, gather,
+             ftrue, coef, DX, XF, UX, pb), (starts, lens, rows))
+
+
+@njit(cache=True, _nrt=False)
+def _stage_values(q, dt, tab, x, xh, bi, kx, kxe, kxi, X, R):
     """Stage q's plant state X and the observer's R (before its implicit correction)."""
     for i in range(X.shape[0]):
-        acc_x = xb[i]
-        acc_h = xhb[i]
+        acc_x = x[bi, i]
+        acc_h = xh[bi, i]
         for l in range(q):
             ae = dt * tab[0, q, l]
             acc_x += ae * kx[l, i]
@@ -268,21 +322,19 @@ def _stage_values(q, dt, tab, xb, xhb, kx, kxe, kxi, X, R):
         R[i] = acc_h
 
 
-@njit(cache=True, inline="always")
-def _stage_correction(q, ci, cf, gains, tab, X, R, XH, noise, e1, kxi):
+@njit(cache=True, _nrt=False)
+def _stage_correction(q, ci, cf, gains, tab, orders, offsets, X, R, XH, noise, step, bi, e1,
+                      kxi):
     """Solve the implicit corrective term of stage q per subsystem (module docstring, 2.);
     returns False if a solve did not converge."""
-    nsub = gains.shape[0]
-    orders = ci[_CI_HEAD:_CI_HEAD + nsub]
-    offsets = ci[_CI_HEAD + nsub:_CI_HEAD + 2 * nsub]
     base, term = ci[_CI_KBASE], ci[_CI_KTERM]
     mu, k_o, eps0, pexp = cf[_CF_MU], cf[_CF_KO], cf[_CF_EPS0], cf[_CF_P]
     g = cf[_CF_DT] * tab[1, q, q]
     ok = True
-    for i in range(nsub):
+    for i in range(gains.shape[0]):
         o, n = offsets[i], orders[i]
-        e, kap, conv = kappa_solve(base, term, R[o] - (X[o] + noise[i]), g * gains[i, 0], mu,
-                                   k_o, eps0, pexp)
+        e, kap, conv = kappa_solve(base, term, R[o] - (X[o] + noise[step, bi, i]),
+                                   g * gains[i, 0], mu, k_o, eps0, pexp)
         ok = ok and conv
         e1[i] = e
         for l in range(n):
@@ -291,33 +343,65 @@ def _stage_correction(q, ci, cf, gains, tab, X, R, XH, noise, e1, kxi):
     return ok
 
 
-@njit(cache=True, inline="always")
-def _stage_exogenous(road_b, pos, w):
+@njit(cache=True, _nrt=False)
+def _stage_exogenous(road, bi, pos, w):
     """The exogenous input at half-step position ``pos`` of the table (clamped at its end)."""
-    last = road_b.shape[0] - 1
+    last = road.shape[1] - 1
     i0 = min(int(pos), last)
     frac = pos - int(pos)
     if frac == 0.0 or i0 == last:
         for j in range(w.shape[0]):
-            w[j] = road_b[i0, j]
+            w[j] = road[bi, i0, j]
     else:
         for j in range(w.shape[0]):
-            w[j] = road_b[i0, j] + frac * (road_b[i0 + 1, j] - road_b[i0, j])
+            w[j] = road[bi, i0, j] + frac * (road[bi, i0 + 1, j] - road[bi, i0, j])
 
 
-@njit(cache=True, fastmath={"contract"})
+@njit(cache=True, _nrt=False)
+def _stage_fuzzy(q, s, adapt, c2, inv1, force, alpha, beta, fzi, fzf, eta, Jb, block, cell,
+                 plen, split, rows, starts, lens, vals, wa, wb, psi, gather, pd, G, e1, fhat):
+    """θᵀψ(η̂_q) of every subsystem from the PI state (eq. 5, 12, 40): memberships, the
+    active cell (loaded into ``block``), ψ on it, Jᵀψ and the earlier stages' forcings;
+    sets the stage's forcing G[q] and returns ψᵀψ."""
+    cell_memberships(fzi, fzf, eta, q, starts, lens, vals)
+    if _cell_moved(cell, starts, q):
+        _switch_cell(Jb, block, cell, starts, q, fzi, plen, rows, adapt)
+    kron_weights(lens, vals, q, 0, split, wa)
+    kron_weights(lens, vals, q, split, fzi.shape[0], wb)
+    _psi_cell(wa, wb, psi, q)
+    _gather_block(block, psi, q, gather)
+    if not adapt:
+        for i in range(fhat.shape[0]):
+            fhat[i] = gather[i]
+        return 0.0
+    psq = psi_dot(starts, lens, vals, q, q)
+    for l in range(q):
+        pd[l] = 0.0 if beta[q, l] == 0.0 else beta[q, l] * psi_dot(starts, lens, vals, l, q)
+    for i in range(fhat.shape[0]):
+        ipsi = alpha[q] * s * gather[i]
+        for l in range(q):
+            ipsi += pd[l] * G[l, i]
+        fhat[i] = (ipsi - c2 * e1[i] * psq) * inv1
+        G[q, i] = -force * e1[i]
+    return psq
+
+
+@njit(cache=True, fastmath={"contract"}, _nrt=False)
 def _advance_range(b0, b1, plant_tag, ctrl_tag, model, state, inputs, outputs, n_steps,
                    rec_every):
     """Integrate elements b0..b1-1 ``n_steps`` steps in place (module docstring).
 
-    ``model`` = (ci, cf, pp, cp, fzi, fzf, gains, tab): configuration, plant and controller
-    parameters, fuzzy tables, gain vectors L_i, method tableau.  ``state`` = (x, xh, u, aux,
-    status, road_pos, J, blocks, cells, road).  ``inputs`` = (u_ext, noise, active).
-    ``outputs`` = (rec, tnorm, tfhat): records every ``rec_every`` steps (if > 0), and ‖θ‖ and
-    θᵀψ(η̂) of the final state (if non-empty).
+    ``model`` = (ci, cf, pp, cp, fzi, fzf, gains, tab, pi, shape): configuration, plant and
+    controller parameters, fuzzy tables, gain vectors L_i, the method's tableau, the PI law's
+    stage coefficients [alpha | beta] and the cell's shape [n_active, split, n_a, lens…].
+    ``state`` = (x, xh, u, aux, status, road_pos, J, blocks, cells, road, wf, wi): the state,
+    then float and int scratch buffers.  ``inputs`` = (u_ext, noise, active).  ``outputs`` =
+    (rec, tnorm, tfhat): records every ``rec_every`` steps (if > 0), and ‖θ‖ and θᵀψ(η̂) of
+    the final state (if non-empty).  Allocates nothing and runs without numba's reference
+    counting (``_nrt=False``): every array it touches is the caller's.
     """
-    ci, cf, pp, cp, fzi, fzf, gains, tab = model
-    x, xh, u_out, aux, status, road_pos, J, blocks, cells, road = state
+    ci, cf, pp, cp, fzi, fzf, gains, tab, pi, shape = model
+    x, xh, u_out, aux, status, road_pos, J, blocks, cells, road, wf, wi = state
     u_ext, noise, active = inputs
     rec, tnorm, tfhat = outputs
     adapt = ci[_CI_ADAPT] == 1
@@ -327,77 +411,62 @@ def _advance_range(b0, b1, plant_tag, ctrl_tag, model, state, inputs, outputs, n
     offsets = ci[_CI_HEAD + nsub:_CI_HEAD + 2 * nsub]
     eta_idx = ci[_CI_HEAD + 2 * nsub:]
     dt, c1, c2, sigma, bound = cf[_CF_DT], cf[_CF_C1], cf[_CF_C2], cf[_CF_SIGMA], cf[_CF_BOUND]
-    leak = sigma * c1 / (1.0 + c2 * sigma)      # a
-    force = c1 / (1.0 + c2 * sigma)             # b
     inv1 = 1.0 / (1.0 + c2 * sigma)
+    force = c1 * inv1          # b of the module docstring
     ns = tab.shape[2]
-    p = eta_idx.shape[0]
-    plen, nact, split, na = _cell_shape(fzi)  # ψ on a cell = wa (inputs < split) ⊗ wb
-    lanes = J.shape[2]  # nsub padded to a multiple of 4
-    alpha, beta = _pi_coefficients(tab, dt, leak)
-    nodes = np.zeros(ns)
-    for q in range(ns):
-        for l in range(ns):
-            nodes[q] += tab[0, q, l]
-    fw, iw = _workspace(ns, nx, nu, nw, nsub, p, fzi.shape[1] - 3, nact, na, lanes)
+    nact, split, na = shape[0], shape[1], shape[2]  # ψ on a cell = wa (inputs < split) ⊗ wb
+    plen = shape[3:]
+    alpha, beta = pi[:, 0], pi[:, 1:]
+    fw, iw = _carve(wf, wi, ns, nx, nu, nw, nsub, eta_idx.shape[0], fzi.shape[1] - 3, nact,
+                    na, J.shape[2], pp.shape[1])
     (kx, kxe, kxi, X, R, XH, u, w, eta, vals, wa, wb, psi, dv, G, pd, e1, fhat, gather,
-     ftrue, coef) = fw
+     ftrue, coef, DX, XF, UX, pb) = fw
     starts, lens, rows = iw
 
     for bi in range(b0, b1):
         if not active[bi]:
             continue
-        block, cell = blocks[bi], cells[bi]
+        block, cell, Jb = blocks[bi], cells[bi], J[bi]
+        for j in range(pb.shape[0]):
+            pb[j] = pp[bi, j]
         for step in range(n_steps):
             if status[bi] != Status.OK:
                 break
             t = aux[bi, _AUX_T]
             s = aux[bi, _AUX_S]
-            control_law(ctrl_tag, t, x[bi] if feedback == 0 else xh[bi], u_ext[bi], cp, u)
+            for i in range(nx):
+                XF[i] = x[bi, i] if feedback == 0 else xh[bi, i]
+            for i in range(nu):
+                UX[i] = u_ext[bi, i]
+            control_law(ctrl_tag, t, XF, UX, cp, u)
             ok = True
             for q in range(ns):
-                _stage_values(q, dt, tab, x[bi], xh[bi], kx, kxe, kxi, X, R)
-                if not _stage_correction(q, ci, cf, gains, tab, X, R, XH, noise[step, bi], e1,
-                                         kxi):
+                _stage_values(q, dt, tab, x, xh, bi, kx, kxe, kxi, X, R)
+                if not _stage_correction(q, ci, cf, gains, tab, orders, offsets, X, R, XH,
+                                         noise, step, bi, e1, kxi):
                     status[bi] = Status.SOLVE_FAILED
                     ok = False
                     break
-                _stage_exogenous(road[bi], road_pos[bi] + 2.0 * nodes[q], w)
-                # Fuzzy system at η̂_q: memberships, the active cell, ψ, θᵀψ (eq. 5, 12, 40).
-                for j in range(p):
+                node = 0.0
+                for l in range(ns):
+                    node += tab[0, q, l]
+                _stage_exogenous(road, bi, road_pos[bi] + 2.0 * node, w)
+                for j in range(eta_idx.shape[0]):
                     k = eta_idx[j]
                     eta[j] = XH[k] if k < nx else u[k - nx]
-                cell_memberships(fzi, fzf, eta, starts[q], lens[q], vals[q])
-                if _cell_moved(cell, starts[q]):
-                    _switch_cell(J[bi], block, cell, starts[q], fzi, plen, rows, adapt)
-                kron_weights(lens[q, :split], vals[q, :split], wa[q])
-                kron_weights(lens[q, split:], vals[q, split:], wb[q])
-                _psi_cell(wa, wb, psi, q)
-                _gather_block(block, psi, q, gather)
-                psq = 0.0
-                if adapt:
-                    psq = psi_dot(starts[q], lens[q], vals[q], starts[q], lens[q], vals[q])
-                    for l in range(q):
-                        pd[l] = 0.0 if beta[q, l] == 0.0 else beta[q, l] * psi_dot(
-                            starts[l], lens[l], vals[l], starts[q], lens[q], vals[q])
-                    for i in range(nsub):
-                        ipsi = alpha[q] * s * gather[i]
-                        for l in range(q):
-                            ipsi += pd[l] * G[l, i]
-                        fhat[i] = (ipsi - c2 * e1[i] * psq) * inv1
-                        G[q, i] = -force * e1[i]
-                else:
-                    for i in range(nsub):
-                        fhat[i] = gather[i]
-                # Explicit derivatives: the chain shift plus θᵀψ (eq. 10), the plant.
-                for i in range(nsub):
+                psq = _stage_fuzzy(q, s, adapt, c2, inv1, force, alpha, beta, fzi, fzf, eta,
+                                   Jb, block, cell, plen, split, rows, starts, lens, vals, wa,
+                                   wb, psi, gather, pd, G, e1, fhat)
+                for i in range(nsub):  # explicit derivatives: the chain shift plus θᵀψ (eq. 10)
                     o, n = offsets[i], orders[i]
                     for l in range(n - 1):
                         kxe[q, o + l] = XH[o + l + 1]
                     kxe[q, o + n - 1] = fhat[i]
-                plant_rhs(plant_tag, t + nodes[q] * dt, X, u, w, pp[bi], kx[q])
+                plant_rhs(plant_tag, t + node * dt, X, u, w, pb, DX)
+                for i in range(nx):
+                    kx[q, i] = DX[i]
                 if q == 0 and rec_every > 0 and step % rec_every == 0:
-                    plant_f(plant_tag, X, u, pp[bi], ftrue)
+                    plant_f(plant_tag, X, u, pb, ftrue)
                     th2 = 0.0
                     for i in range(nsub):
                         if adapt:
@@ -405,7 +474,7 @@ def _advance_range(b0, b1, plant_tag, ctrl_tag, model, state, inputs, outputs, n
                                     + (c2 * e1[i]) ** 2 * psq) * inv1 * inv1
                         else:
                             th2 += aux[bi, 2 + i]
-                    _record(rec[step // rec_every, bi], t, X, XH, u, fhat, ftrue, th2)
+                    _record(rec, step // rec_every, bi, t, X, XH, u, fhat, ftrue, th2)
             if not ok:
                 break
             if not _commit(bi, dt, tab, x, xh, kx, kxe, kxi, bound, status, X, R):
@@ -415,33 +484,35 @@ def _advance_range(b0, b1, plant_tag, ctrl_tag, model, state, inputs, outputs, n
             aux[bi, _AUX_T] = t + dt
             road_pos[bi] += 2
             if adapt:
-                _adapt(bi, s, alpha, beta, G, psi, starts, J, block, cell, fzi, plen, rows,
+                _adapt(bi, s, alpha, beta, G, psi, starts, Jb, block, cell, fzi, plen, rows,
                        coef, dv, aux, status)
     if tnorm.shape[0] > 0:
-        _theta_stats(b0, b1, model, state, tnorm, tfhat)
+        for bi in range(b0, b1):
+            _theta_element(bi, model, state, eta, starts, lens, vals, rows, wa, wb, psi,
+                           gather, tnorm, tfhat)
 
 
-@njit(cache=True, inline="always")
-def _record(row, t, X, XH, u, fhat, ftrue, th2):
+@njit(cache=True, _nrt=False)
+def _record(rec, row, bi, t, X, XH, u, fhat, ftrue, th2):
     """One record: t, x, x̂, u, θᵀψ, f, ‖θ‖ (the last if the row has room)."""
     nx, nu, nsub = X.shape[0], u.shape[0], fhat.shape[0]
-    row[0] = t
+    rec[row, bi, 0] = t
     for i in range(nx):
-        row[1 + i] = X[i]
-        row[1 + nx + i] = XH[i]
+        rec[row, bi, 1 + i] = X[i]
+        rec[row, bi, 1 + nx + i] = XH[i]
     c = 1 + 2 * nx
     for i in range(nu):
-        row[c + i] = u[i]
+        rec[row, bi, c + i] = u[i]
     c += nu
     for i in range(nsub):
-        row[c + i] = fhat[i]
-        row[c + nsub + i] = ftrue[i]
+        rec[row, bi, c + i] = fhat[i]
+        rec[row, bi, c + nsub + i] = ftrue[i]
     c += 2 * nsub
-    if c < row.shape[0]:
-        row[c] = np.sqrt(max(th2, 0.0))
+    if c < rec.shape[2]:
+        rec[row, bi, c] = np.sqrt(max(th2, 0.0))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def _commit(bi, dt, tab, x, xh, kx, kxe, kxi, bound, status, xn, xhn):
     """x, x̂ at the end of the step from the stage derivatives (``xn``, ``xhn``: scratch);
     False (and the status set, the state left as it was) if the plant or the observer left
@@ -468,8 +539,8 @@ def _commit(bi, dt, tab, x, xh, kx, kxe, kxi, bound, status, xn, xhn):
     return True
 
 
-@njit(cache=True, inline="always")
-def _adapt(bi, s, alpha, beta, G, psi, starts, J, block, cell, fzi, plen, rows, coef, dv,
+@njit(cache=True, _nrt=False)
+def _adapt(bi, s, alpha, beta, G, psi, starts, Jb, block, cell, fzi, plen, rows, coef, dv,
            aux, status):
     """The PI law's step: s ← R(−a h) s and J += the stage forcings / s (module docstring)."""
     ns, nsub = alpha.shape[0] - 1, aux.shape[1] - 2
@@ -479,24 +550,23 @@ def _adapt(bi, s, alpha, beta, G, psi, starts, J, block, cell, fzi, plen, rows, 
             coef[l, i] = beta[ns, l] * G[l, i] / s_new
     same_cell = True  # all stages share the active cell: one merged update
     for l in range(ns):
-        same_cell = same_cell and not _cell_moved(cell, starts[l])
-    jsq = aux[bi, 2:]
+        same_cell = same_cell and not _cell_moved(cell, starts, l)
     if same_cell:
-        _add_block(block, psi, coef, 0, ns, dv, jsq)
+        _add_block(block, psi, coef, 0, ns, dv, aux, bi)
     else:
         for l in range(ns):
-            if _cell_moved(cell, starts[l]):
-                _switch_cell(J[bi], block, cell, starts[l], fzi, plen, rows, True)
-            _add_block(block, psi, coef, l, l + 1, dv, jsq)
+            if _cell_moved(cell, starts, l):
+                _switch_cell(Jb, block, cell, starts, l, fzi, plen, rows, True)
+            _add_block(block, psi, coef, l, l + 1, dv, aux, bi)
     if s_new < 1e-100:  # fold the scale back into J before it underflows
-        _move_block(J[bi], block, cell, fzi, plen, rows, True)
+        _move_block(Jb, block, cell, fzi, plen, rows, True)
         cell[0] = -1
         for i in range(nsub):
             aux[bi, 2 + i] = 0.0
-        for jr in range(J.shape[1]):
+        for jr in range(Jb.shape[0]):
             for i in range(nsub):
-                J[bi, jr, i] *= s_new
-                aux[bi, 2 + i] += J[bi, jr, i] ** 2
+                Jb[jr, i] *= s_new
+                aux[bi, 2 + i] += Jb[jr, i] ** 2
         s_new = 1.0
     aux[bi, _AUX_S] = s_new
     for i in range(nsub):
@@ -504,62 +574,70 @@ def _adapt(bi, s, alpha, beta, G, psi, starts, J, block, cell, fzi, plen, rows, 
             status[bi] = Status.OBSERVER_DIVERGED
 
 
-@njit(cache=True)
-def _theta_stats(b0, b1, model, state, norm, fhat):
-    """‖θ‖ (all subsystems) and θ_iᵀψ(η̂) at the current state of elements b0..b1-1."""
-    ci, cf, pp, cp, fzi, fzf, gains, tab = model
-    x, xh, u, aux, status, road_pos, J, blocks, cells, road = state
+@njit(cache=True, _nrt=False)
+def _theta_element(bi, model, state, eta, starts, lens, vals, rows, wa, wb, psi, g, norm,
+                   fhat):
+    """‖θ‖ (all subsystems) and θ_iᵀψ(η̂) at the current state of element ``bi`` (row 0 of
+    the fuzzy scratch arrays is used)."""
+    ci, cf, fzi, fzf, gains, shape = model[0], model[1], model[4], model[5], model[6], \
+        model[9]
+    x, xh, u, aux, J, blocks, cells = state[0], state[1], state[2], state[3], state[6], \
+        state[7], state[8]
     adapt = ci[_CI_ADAPT] == 1
     nsub, nx = gains.shape[0], x.shape[1]
     offsets = ci[_CI_HEAD + nsub:_CI_HEAD + 2 * nsub]
     eta_idx = ci[_CI_HEAD + 2 * nsub:]
     c2, sigma = cf[_CF_C2], cf[_CF_SIGMA]
     inv1 = 1.0 / (1.0 + c2 * sigma)
-    p = eta_idx.shape[0]
-    plen, nact, split, na = _cell_shape(fzi)
-    starts = np.zeros(p, np.int64)
-    lens = np.zeros(p, np.int64)
-    vals = np.zeros((p, fzi.shape[1] - 3))
-    rows = np.zeros(nact, np.int64)
-    wa = np.zeros((1, na))
-    wb = np.zeros((1, nact // na))
-    psi = np.zeros((1, nact))
-    g = np.zeros(J.shape[2])
-    eta = np.empty(p)
+    split, plen = shape[1], shape[3:]
+    for j in range(eta_idx.shape[0]):
+        k = eta_idx[j]
+        eta[j] = xh[bi, k] if k < nx else u[bi, k - nx]
+    cell_memberships(fzi, fzf, eta, 0, starts, lens, vals)
+    if _cell_moved(cells[bi], starts, 0):
+        _switch_cell(J[bi], blocks[bi], cells[bi], starts, 0, fzi, plen, rows, adapt)
+    kron_weights(lens, vals, 0, 0, split, wa)
+    kron_weights(lens, vals, 0, split, fzi.shape[0], wb)
+    _psi_cell(wa, wb, psi, 0)
+    _gather_block(blocks[bi], psi, 0, g)
+    psq = psi_dot(starts, lens, vals, 0, 0)
+    s = aux[bi, _AUX_S]
+    th2 = 0.0
+    for i in range(nsub):
+        if adapt:
+            e1 = xh[bi, offsets[i]] - x[bi, offsets[i]]
+            fhat[bi, i] = (s * g[i] - c2 * e1 * psq) * inv1
+            th2 += (s * s * aux[bi, 2 + i] - 2.0 * c2 * e1 * s * g[i]
+                    + (c2 * e1) ** 2 * psq) * inv1 * inv1
+        else:
+            fhat[bi, i] = g[i]
+            th2 += aux[bi, 2 + i]
+    norm[bi] = np.sqrt(max(th2, 0.0))
+
+
+@njit(cache=True)
+def _theta_stats(b0, b1, model, state, norm, fhat):
+    """‖θ‖ and θ_iᵀψ(η̂) at the current state of elements b0..b1-1 (scratch: the state's)."""
+    fzi, pp, gains, tab, shape = model[4], model[2], model[6], model[7], model[9]
+    x, u, J, road, wf, wi = state[0], state[2], state[6], state[9], state[10], state[11]
+    fw, iw = _carve(wf, wi, tab.shape[2], x.shape[1], u.shape[1], road.shape[2],
+                    gains.shape[0], fzi.shape[0], fzi.shape[1] - 3, shape[0], shape[2],
+                    J.shape[2], pp.shape[1])
     for bi in range(b0, b1):
-        for j in range(p):
-            k = eta_idx[j]
-            eta[j] = xh[bi, k] if k < nx else u[bi, k - nx]
-        cell_memberships(fzi, fzf, eta, starts, lens, vals)
-        if _cell_moved(cells[bi], starts):
-            _switch_cell(J[bi], blocks[bi], cells[bi], starts, fzi, plen, rows, adapt)
-        kron_weights(lens[:split], vals[:split], wa[0])
-        kron_weights(lens[split:], vals[split:], wb[0])
-        _psi_cell(wa, wb, psi, 0)
-        _gather_block(blocks[bi], psi, 0, g)
-        psq = psi_dot(starts, lens, vals, starts, lens, vals)
-        s = aux[bi, _AUX_S]
-        th2 = 0.0
-        for i in range(nsub):
-            if adapt:
-                e1 = xh[bi, offsets[i]] - x[bi, offsets[i]]
-                fhat[bi, i] = (s * g[i] - c2 * e1 * psq) * inv1
-                th2 += (s * s * aux[bi, 2 + i] - 2.0 * c2 * e1 * s * g[i]
-                        + (c2 * e1) ** 2 * psq) * inv1 * inv1
-            else:
-                fhat[bi, i] = g[i]
-                th2 += aux[bi, 2 + i]
-        norm[bi] = np.sqrt(max(th2, 0.0))
+        _theta_element(bi, model, state, fw[8], iw[0], iw[1], fw[9], iw[2], fw[10], fw[11],
+                       fw[12], fw[18], norm, fhat)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, _nrt=False)
 def _advance_parallel(n_chunks, plant_tag, ctrl_tag, model, state, inputs, outputs, n_steps,
-                      rec_every):
-    """:func:`_advance_range` over ``n_chunks`` slices of the batch in parallel threads."""
+                      rec_every, work):
+    """:func:`_advance_range` over ``n_chunks`` slices of the batch in parallel threads, each
+    with its own scratch row of ``work`` = (wf, wi) (2-D)."""
     n = state[0].shape[0]
     for c in prange(n_chunks):
         _advance_range(c * n // n_chunks, (c + 1) * n // n_chunks, plant_tag, ctrl_tag, model,
-                       state, inputs, outputs, n_steps, rec_every)
+                       state[:10] + (work[0][c], work[1][c]), inputs, outputs, n_steps,
+                       rec_every)
 
 
 @njit(cache=True)
@@ -639,6 +717,16 @@ class Simulator:
             [int(bool(observer.adaptation)), fb, v.base, v.term_code],
             observer.orders, plant.output_index, observer.eta_index]).astype(np.int64)
             for fb in (0, 1)}
+        leak = observer.sigma * observer.c1 / (1.0 + observer.c2 * observer.sigma)
+        self._pi = _pi_table(self._tab, self.dt, leak)
+        plen, n_active, split, na = _cell_shape(self._fzi)
+        self._shape = np.concatenate([[n_active, split, na], plen]).astype(np.int64)
+        # Scratch of the core, one row per thread (the core allocates nothing).
+        floats, ints = _work_sizes(self._tab.shape[2], nx, plant.n_inputs, plant.n_exogenous,
+                                   nsub, observer.grid.n_inputs, self._fzi.shape[1] - 3,
+                                   n_active, na, lanes, self.plant_params.shape[1])
+        rows = max(1, numba.config.NUMBA_NUM_THREADS)
+        self._work = (np.zeros((rows, sum(floats))), np.zeros((rows, ints), np.int64))
         self._kernels: dict[Any, Any] = {}
         self._all = np.ones(self.n, bool)
         self._no_rec = np.zeros((0, self.n, 0))
@@ -650,15 +738,18 @@ class Simulator:
     # The compiled core's grouped arguments (see _advance_range).
 
     def model_args(self, controller: Controller | None = None) -> tuple:
-        """(ci, cf, pp, cp, fzi, fzf, gains, tab) for ``controller`` (hold by default)."""
+        """(ci, cf, pp, cp, fzi, fzf, gains, tab, pi, shape) for ``controller`` (hold by
+        default)."""
         ctrl = controller or _HOLD
         return (self._ci[int(ctrl.feedback == "estimate")], self._cf, self.plant_params,
-                ctrl.params, self._fzi, self._fzf, self._gains, self._tab)
+                ctrl.params, self._fzi, self._fzf, self._gains, self._tab, self._pi,
+                self._shape)
 
     def state_args(self) -> tuple:
-        """(x, xh, u, aux, status, road_pos, J, blocks, cells, road), updated in place."""
+        """(x, xh, u, aux, status, road_pos, J, blocks, cells, road, wf, wi), updated in
+        place (wf, wi: the first scratch row)."""
         return (self.x, self.x_hat, self.u, self.aux, self.status, self.road_pos, self._J,
-                self._blocks, self._cells, self.road)
+                self._blocks, self._cells, self.road, self._work[0][0], self._work[1][0])
 
     def kernel(self, key: Any, dispatcher: Any, *args: Any) -> Any:
         """The compiled entry point of ``dispatcher`` for the types of ``args``, resolved once
@@ -682,8 +773,8 @@ class Simulator:
                 (u, noise, active), (rec,) + stats, int(n_steps), int(record_every))
         if self.parallel:
             threads = numba.get_num_threads()
-            self.kernel(("advance", ctrl.spec, threads), _advance_parallel, threads,
-                        *args)(threads, *args)
+            self.kernel(("advance", ctrl.spec, threads), _advance_parallel, threads, *args,
+                        self._work)(threads, *args, self._work)
         else:
             self.kernel(("advance", ctrl.spec), _advance_range, 0, self.n, *args)(0, self.n,
                                                                                   *args)

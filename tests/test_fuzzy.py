@@ -68,12 +68,13 @@ def _sparse(grid: FuzzyGrid, eta: np.ndarray) -> tuple[np.ndarray, tuple]:
     """Dense ψ assembled from the compiled active-rule list, and the per-input factors."""
     fzi, fzf = grid.tables()
     p, mmax = grid.n_inputs, fzi.shape[1] - 3
-    starts, lens = np.zeros(p, np.int64), np.zeros(p, np.int64)
-    vals = np.zeros((p, mmax))
-    idx, w = np.zeros(grid.n_active, np.int64), np.zeros(grid.n_active)
-    cell_memberships(fzi, fzf, eta, starts, lens, vals)
-    n = kron_rows(fzi, starts, lens, idx)
-    assert kron_weights(lens, vals, w) == n == grid.n_active
+    starts, lens = np.zeros((1, p), np.int64), np.zeros((1, p), np.int64)
+    vals = np.zeros((1, p, mmax))
+    idx, w = np.zeros(grid.n_active, np.int64), np.zeros((1, grid.n_active))
+    cell_memberships(fzi, fzf, eta, 0, starts, lens, vals)
+    n = kron_rows(fzi, starts[0], lens[0], idx)
+    assert kron_weights(lens, vals, 0, 0, p, w) == n == grid.n_active
+    w = w[0]
     assert len(set(idx[:n])) == n
     dense = np.zeros(grid.n_rules)
     dense[idx[:n]] = w[:n]
@@ -138,7 +139,9 @@ def test_psi_dot_equals_dense_product(name):
             pb = psi[b] if b != a else grid.psi(eb[None])[0]
             _, fa = _sparse(grid, eta[a])
             _, fb = _sparse(grid, eb)
-            np.testing.assert_allclose(psi_dot(*fa, *fb), psi[a] @ pb, rtol=1e-12, atol=1e-15)
+            rows = [np.concatenate([x, y]) for x, y in zip(fa, fb, strict=True)]
+            np.testing.assert_allclose(psi_dot(*rows, 0, 1), psi[a] @ pb, rtol=1e-12,
+                                       atol=1e-15)
 
 
 def test_out_of_universe_inputs_saturate():

@@ -124,7 +124,8 @@ def test_ekf_controller_single_observation_and_episode_start():
 
 
 def test_diverged_observer_is_flagged_and_cut_before_non_finite_samples():
-    m = evaluate(HC, {"kappa": "T1.4", "dt": 0.0025}, passive, [0], max_episode_steps=300)[0]
+    m = evaluate(HC, {"kappa": "T1.4", "dt": 0.0025, "method": "rk4"}, passive, [0],
+                 max_episode_steps=300)[0]
     assert m["terminated"] and m["diverged"] and m["length"] < 300
     assert all(np.isfinite(v) for k, v in m.items() if k.startswith("rms_"))
 

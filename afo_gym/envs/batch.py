@@ -178,7 +178,7 @@ def task_evaluate(tag, t, x, u, w, p, action, tp, ref, out):  # pragma: no cover
     raise TypeError("task_evaluate is only callable from compiled code")
 
 
-@overload(task_evaluate)
+@overload(task_evaluate, jit_options={"_nrt": False})
 def _task_evaluate(tag, t, x, u, w, p, action, tp, ref, out):
     task = plugins.lookup(tag, "task")
     if task is not None:
@@ -305,6 +305,9 @@ class EpisodeBatch:
         self._noise = np.zeros((task.substeps, self.n, ny))
         self._all = np.ones(self.n, bool)
         self._stats = (np.zeros(self.n), np.zeros((self.n, task.observer.n_subsystems)))
+        # Scratch of the step kernel: no records, the exogenous input per thread.
+        self._scratch = (np.zeros((0, self.n, 0)),
+                         np.zeros((self.sim._work[0].shape[0], task.plant.n_exogenous)))
         self.observation_space_dim = task.obs_high.size
         widths = {"x": nx, "y": ny, "u": nu}
         #: (name, first column, last column + 1, kind) of every ``info`` entry.
@@ -387,10 +390,11 @@ class EpisodeBatch:
         terminated = np.empty(self.n, bool)
         args = (sim.plant.tag, task.tag, _HOLD.spec.tag, sim.model_args(), sim.state_args(),
                 (self._force, self._noise, act), self._stats, task.substeps, a,
-                self._episode, self._task_args, (table, obs, terminated))
+                self._episode, self._task_args, (table, obs, terminated), self._scratch)
         if sim.parallel:
             threads = numba.get_num_threads()
-            ok = sim.kernel(("step", threads), _step_parallel, threads, *args)(threads, *args)
+            ok = sim.kernel(("step", threads), _step_parallel, threads, *args,
+                            sim._work)(threads, *args, sim._work)
         else:
             ok = sim.kernel(("step",), _step_serial, *args)(*args)
         if not ok:
@@ -421,7 +425,7 @@ class EpisodeBatch:
 # The compiled control step
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _actions_finite(a):
     for bi in range(a.shape[0]):
         for j in range(a.shape[1]):
@@ -430,14 +434,16 @@ def _actions_finite(a):
     return True
 
 
-@njit(cache=True)
-def _step_range(b0, b1, plant_tag, task_tag, ctrl_tag, model, state, inputs, stats, substeps,
-                action, episode, task_args, out):
+@njit(cache=True, _nrt=False)
+def _step_range(b0, b1, chunk, plant_tag, task_tag, ctrl_tag, model, state, inputs, stats,
+                substeps, action, episode, task_args, out, scratch):
     """One control step of elements b0..b1-1: actions, the core, the task's kernel, the
-    common ``info`` columns, termination and observations (module docstring)."""
+    common ``info`` columns, termination and observations (module docstring).  ``chunk``
+    picks the thread's row of the exogenous-input scratch."""
     steps, clip_count, measurement, ref, force, clipped = episode
     tp, max_force, state_high, obs_high, cols, penalty_rate = task_args
     table, obs, terminated = out
+    no_rec, w_rows = scratch
     active = inputs[2]
     noise = inputs[1]
     x, xh, u, aux, status = state[0], state[1], state[2], state[3], state[4]
@@ -461,8 +467,8 @@ def _step_range(b0, b1, plant_tag, task_tag, ctrl_tag, model, state, inputs, sta
         table[bi, c_task - 5] = n
         table[bi, c_task - 4] = clip_count[bi]
     _advance_range(b0, b1, plant_tag, ctrl_tag, model, state, inputs,
-                   (np.zeros((0, 1, 0)), stats[0], stats[1]), substeps, 0)
-    w = np.empty(road.shape[2])
+                   (no_rec, stats[0], stats[1]), substeps, 0)
+    w = w_rows[chunk]
     for bi in range(b0, b1):
         pos = min(road_pos[bi], road.shape[1] - 1)  # the exogenous input now
         for j in range(w.shape[0]):
@@ -506,26 +512,28 @@ def _step_range(b0, b1, plant_tag, task_tag, ctrl_tag, model, state, inputs, sta
             obs[bi, i] = min(max(v, -obs_high[i]), obs_high[i])
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _step_serial(plant_tag, task_tag, ctrl_tag, model, state, inputs, stats, substeps, action,
-                 episode, task_args, out):
+                 episode, task_args, out, scratch):
     """:func:`_step_range` over the whole batch; False (nothing changed) if an action is not
     finite."""
     if not _actions_finite(action):
         return False
-    _step_range(0, action.shape[0], plant_tag, task_tag, ctrl_tag, model, state, inputs, stats,
-                substeps, action, episode, task_args, out)
+    _step_range(0, action.shape[0], 0, plant_tag, task_tag, ctrl_tag, model, state, inputs,
+                stats, substeps, action, episode, task_args, out, scratch)
     return True
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, _nrt=False)
 def _step_parallel(n_chunks, plant_tag, task_tag, ctrl_tag, model, state, inputs, stats,
-                   substeps, action, episode, task_args, out):
-    """:func:`_step_serial` with the batch split over ``n_chunks`` threads."""
+                   substeps, action, episode, task_args, out, scratch, work):
+    """:func:`_step_serial` with the batch split over ``n_chunks`` threads, each with its own
+    scratch row of ``work`` = (wf, wi)."""
     if not _actions_finite(action):
         return False
     n = action.shape[0]
     for c in prange(n_chunks):
-        _step_range(c * n // n_chunks, (c + 1) * n // n_chunks, plant_tag, task_tag, ctrl_tag,
-                    model, state, inputs, stats, substeps, action, episode, task_args, out)
+        _step_range(c * n // n_chunks, (c + 1) * n // n_chunks, c, plant_tag, task_tag,
+                    ctrl_tag, model, state[:10] + (work[0][c], work[1][c]), inputs, stats,
+                    substeps, action, episode, task_args, out, scratch)
     return True

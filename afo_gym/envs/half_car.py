@@ -20,7 +20,7 @@ from afo_gym.envs.batch import (
 from afo_gym.envs.rendering import render_half_car
 from afo_gym.metrics import dynamic_tire_load_ratio, peak, rms, weighted_rms
 from afo_gym.plants import half_car
-from afo_gym.plants.half_car import HalfCarParams, rhs
+from afo_gym.plants.half_car import HalfCarParams, accelerations
 from afo_gym.roads import BumpRoad, FlatRoad, ISO8608Road
 from afo_gym.sim import Simulator
 
@@ -73,25 +73,24 @@ class HalfCarSettings(EnvSettings):
                                       **self.observer_kwargs())
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _evaluate(t, x, u, w, p, action, tp, ref, out):
     """Reward terms (see HalfCarEnv), reward, envelope flag and diagnostics of one element;
     tp = reward weights (5), limits (heave, pitch, travel)."""
-    dx = np.empty(8)
-    rhs(0.0, x, u, w, p, dx)
+    z_acc, pitch_acc, _, _ = accelerations(x, u, p)  # the body's: the road does not enter
     s3 = np.sin(x[2])
     tf = x[0] - p[4] * s3 - x[4]
     tr = x[0] + p[5] * s3 - x[6]
     df, dr = x[4] - w[0], x[6] - w[1]
-    out[0] = -tp[0] * (dx[1] / _ACC_SCALE) ** 2
-    out[1] = -tp[1] * (dx[3] / _PITCH_SCALE) ** 2
+    out[0] = -tp[0] * (z_acc / _ACC_SCALE) ** 2
+    out[1] = -tp[1] * (pitch_acc / _PITCH_SCALE) ** 2
     out[2] = -tp[2] * ((tf / _TRAVEL_SCALE) ** 2 + (tr / _TRAVEL_SCALE) ** 2)
     out[3] = -tp[3] * ((df / _TIRE_SCALE) ** 2 + (dr / _TIRE_SCALE) ** 2)
     out[4] = -tp[4] * (action[0] ** 2 + action[1] ** 2)
     out[5] = out[0] + out[1] + out[2] + out[3] + out[4]
     outside = abs(x[0]) > tp[5] or abs(x[2]) > tp[6] or abs(tf) > tp[7] or abs(tr) > tp[7]
     out[6] = 1.0 if outside else 0.0
-    out[7], out[8] = dx[1], dx[3]
+    out[7], out[8] = z_acc, pitch_acc
     out[9], out[10], out[11], out[12] = tf, tr, df, dr
     out[13], out[14] = w[0], w[1]
 

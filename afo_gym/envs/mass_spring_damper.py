@@ -20,7 +20,7 @@ from afo_gym.envs.batch import (
 from afo_gym.envs.rendering import render_mass_spring_damper
 from afo_gym.metrics import peak, rms
 from afo_gym.plants import mass_spring_damper
-from afo_gym.plants.mass_spring_damper import MassSpringDamperParams, rhs
+from afo_gym.plants.mass_spring_damper import MassSpringDamperParams, acceleration
 from afo_gym.sim import Simulator
 
 #: Bounds of x̂ and of the observation: position (m), velocity (m/s).
@@ -58,7 +58,7 @@ class MassSpringDamperSettings(EnvSettings):
         scale_range("mass_scale", self.mass_scale)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _reference(t, tp, ref):
     """Reference position and velocity at time t: tp[4] = 0 zero, 1 square, 2 sine, of
     amplitude tp[5] and period tp[6]."""
@@ -79,19 +79,17 @@ def _references(t, tp):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _evaluate(t, x, u, w, p, action, tp, ref, out):
     """Reward terms, reward, envelope flag, acceleration and reference of one element; tp =
     weights (position, velocity, effort), max position, reference (kind, amplitude, period)."""
     _reference(t, tp, ref)
-    dx = np.empty(2)
-    rhs(t, x, u, w, p, dx)
     out[0] = -tp[0] * (x[0] - ref[0]) ** 2
     out[1] = -tp[1] * (x[1] - ref[1]) ** 2
     out[2] = -tp[2] * action[0] ** 2
     out[3] = out[0] + out[1] + out[2]
     out[4] = 1.0 if abs(x[0]) > tp[3] else 0.0
-    out[5] = dx[1]
+    out[5] = acceleration(t, x, u, p)
     out[6], out[7] = ref[0], ref[1]
 
 

@@ -69,7 +69,7 @@ class PlantSettings(EnvSettings):
         check_number("w_effort", self.w_effort, 0.0, strict=False)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _evaluate(t, x, u, w, p, action, tp, ref, out):
     """r = −Σ w_i x_i² − w_u Σ a², and the envelope |x_i| > max_i; tp = [w (n), w_u,
     max (n)]."""

@@ -143,7 +143,7 @@ def plant_f(tag, x, u, p, out):  # pragma: no cover - compiled only
     raise TypeError("plant_f is only callable from compiled code")
 
 
-@overload(plant_rhs)
+@overload(plant_rhs, jit_options={"_nrt": False})
 def _plant_rhs(tag, t, x, u, w, p, dx):
     spec = plugins.lookup(tag, "plant")
     if spec is not None:
@@ -152,7 +152,7 @@ def _plant_rhs(tag, t, x, u, w, p, dx):
     return None
 
 
-@overload(plant_f)
+@overload(plant_f, jit_options={"_nrt": False})
 def _plant_f(tag, x, u, p, out):
     spec = plugins.lookup(tag, "plant")
     if spec is not None:

@@ -67,8 +67,8 @@ class HalfCarParams:
         return HalfCarParams(**d)
 
 
-@njit(cache=True)
-def unknown_f(x, u, p, out):
+@njit(cache=True, _nrt=False)
+def accelerations(x, u, p):
     """f_1..f_4 of eq. (45): the accelerations without the road disturbances."""
     ms, muf, mur, Jy, a, b, kf, kr, Bf, Br, Ktf, Ktr = (
         p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11])
@@ -76,26 +76,32 @@ def unknown_f(x, u, p, out):
     s3 = np.sin(x[2])
     dsf = x[0] - a * s3 - x[4]  # front suspension deflection z_sf − z_uf
     dsr = x[0] + b * s3 - x[6]  # rear suspension deflection  z_sr − z_ur
-    out[0] = (-(Bf + Br) * x[1] + (a * Bf - b * Br) * x[3] * c3 - kf * dsf - kr * dsr
-              + Bf * x[5] + Br * x[7] + u[0] + u[1]) / ms
-    out[1] = (-(a * a * Bf + b * b * Br) * x[3] * c3 * c3 + (a * Bf - b * Br) * x[1] * c3
-              + a * kf * dsf * c3 - b * kr * dsr * c3 - (a * Bf * x[5] - b * Br * x[7]) * c3
-              - a * u[0] * c3 + b * u[1] * c3) / Jy
-    out[2] = (Bf * (x[1] - a * x[3] * c3 - x[5]) + kf * dsf - Ktf * x[4] - u[0]) / muf
-    out[3] = (Br * (x[1] + b * x[3] * c3 - x[7]) + kr * dsr - Ktr * x[6] - u[1]) / mur
+    f1 = (-(Bf + Br) * x[1] + (a * Bf - b * Br) * x[3] * c3 - kf * dsf - kr * dsr
+          + Bf * x[5] + Br * x[7] + u[0] + u[1]) / ms
+    f2 = (-(a * a * Bf + b * b * Br) * x[3] * c3 * c3 + (a * Bf - b * Br) * x[1] * c3
+          + a * kf * dsf * c3 - b * kr * dsr * c3 - (a * Bf * x[5] - b * Br * x[7]) * c3
+          - a * u[0] * c3 + b * u[1] * c3) / Jy
+    f3 = (Bf * (x[1] - a * x[3] * c3 - x[5]) + kf * dsf - Ktf * x[4] - u[0]) / muf
+    f4 = (Br * (x[1] + b * x[3] * c3 - x[7]) + kr * dsr - Ktr * x[6] - u[1]) / mur
+    return f1, f2, f3, f4
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
+def unknown_f(x, u, p, out):
+    """f_1..f_4 of eq. (45): the accelerations without the road disturbances."""
+    out[0], out[1], out[2], out[3] = accelerations(x, u, p)
+
+
+@njit(cache=True, _nrt=False)
 def rhs(t, x, u, w, p, dx):
     """ẋ of eq. (44) with road heights ``w = [z_rf, z_rr]``."""
-    unknown_f(x, u, p, dx[1::2])  # f_i is ẋ_{2i+1} (no scratch array in the hot loop)
-    for i in range(4):
-        dx[2 * i] = x[2 * i + 1]
-    dx[5] += p[10] * w[0] / p[1]
-    dx[7] += p[11] * w[1] / p[2]
+    f1, f2, f3, f4 = accelerations(x, u, p)
+    dx[0], dx[1], dx[2], dx[3] = x[1], f1, x[3], f2
+    dx[4], dx[5] = x[5], f3 + p[10] * w[0] / p[1]
+    dx[6], dx[7] = x[7], f4 + p[11] * w[1] / p[2]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def tire_forces(x, w, p, out):
     """Dynamic tire forces K_t (z_r − z_u), front and rear (N, positive pushes the wheel up)."""
     out[0] = p[10] * (w[0] - x[4])

@@ -52,22 +52,33 @@ class MassSpringDamperParams:
         return np.array(astuple(self), dtype=float)
 
 
-@njit(cache=True)
-def unknown_f(x, u, p, out):
-    """f(x, u): the ẋ2 right-hand side without the disturbance."""
+@njit(cache=True, _nrt=False)
+def _acceleration(x, u, p):
+    """f(x, u): the ẋ2 right-hand side without the disturbance, and the mass M(x)."""
     M = p[0] + p[5] * np.sin(x[0])
     fk = p[1] * x[0] + p[3] * x[0] ** 3
     fb = p[2] * x[1] + p[4] * x[1] ** 2
-    out[0] = (-fk - fb + u[0]) / M
+    return (-fk - fb + u[0]) / M, M
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
+def acceleration(t, x, u, p):
+    """ẋ2 of eq. (41): f(x, u) plus the disturbance d(t) over M(x)."""
+    f, M = _acceleration(x, u, p)
+    return f + p[6] * np.sin(p[7] * t) * np.exp(-p[8] * t) / M
+
+
+@njit(cache=True, _nrt=False)
+def unknown_f(x, u, p, out):
+    """f(x, u): the ẋ2 right-hand side without the disturbance."""
+    out[0] = _acceleration(x, u, p)[0]
+
+
+@njit(cache=True, _nrt=False)
 def rhs(t, x, u, w, p, dx):
-    """ẋ of eq. (41); ``w`` (road input) is unused."""
-    unknown_f(x, u, p, dx[1:])
-    M = p[0] + p[5] * np.sin(x[0])
-    dx[1] += p[6] * np.sin(p[7] * t) * np.exp(-p[8] * t) / M
+    """ẋ of eq. (41); ``w`` (exogenous input) is unused."""
     dx[0] = x[1]
+    dx[1] = acceleration(t, x, u, p)
 
 
 def observer_grid() -> FuzzyGrid:
