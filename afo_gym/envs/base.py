@@ -18,7 +18,6 @@ from afo_gym.envs.batch import (
     Task,
     TaskAccess,
     settings_from_kwargs,
-    single_action,
 )
 from afo_gym.envs.rendering import HumanViewer
 from afo_gym.sim import Simulator
@@ -68,8 +67,10 @@ class AFOEnv(TaskAccess, gym.Env):
     def step(self, action: np.ndarray):
         if self._batch is None:
             raise RuntimeError("call reset() before step()")
-        obs, reward, terminated, table = self._batch.step(
-            single_action(action, self.task.plant.n_inputs))
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        obs, reward, terminated, table = self._batch.step(a.reshape(1, -1))
         info = self._batch.info(table, 0)
         if self.render_mode == "human":
             self.render()

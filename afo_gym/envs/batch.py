@@ -22,6 +22,7 @@ the task's parameter vector (:attr:`Task.params`); it writes the reference state
 
 from __future__ import annotations
 
+import operator
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, fields
@@ -42,9 +43,8 @@ from afo_gym.plants.base import PlantSpec
 from afo_gym.sim import Simulator, Status, _advance_range, output_index
 
 OBSERVE_MODES = ("estimate", "measurement", "true")
-# Kinds of ``info`` entries: arrays, and scalars converted to float, int or bool.
+# Kinds of ``info`` entries: arrays, and scalars (float, int or bool).
 _VEC, _FLOAT, _INT, _BOOL = range(4)
-_SCALAR = {_FLOAT: float, _INT: int, _BOOL: bool}
 _HOLD = Controller.hold()
 
 
@@ -144,14 +144,6 @@ def draw_scale(rng: np.random.Generator, name: str, value: Any) -> float:
     """The factor of one episode: fixed, or uniform on the (lo, hi) range."""
     lo, hi = scale_range(name, value)
     return lo if lo == hi else float(rng.uniform(lo, hi))
-
-
-def single_action(action: Any, m: int) -> np.ndarray:
-    """A single env's action as a batch of one; a wrong shape raises ValueError."""
-    a = np.asarray(action, dtype=np.float64)
-    if a.shape != (m,):
-        raise ValueError(f"action must have shape ({m},), got {a.shape}")
-    return a[None]
 
 
 def settings_from_kwargs(cls: type, kwargs: dict[str, Any]) -> Any:
@@ -332,6 +324,17 @@ class EpisodeBatch:
                            float(task.termination_penalty))
         self._episode = (self.steps, self.clip_count, self.measurement, self.reference,
                          self._force, self._clipped)
+        self._c_reward = self._task_args[4][1]
+        self._action_shape = (self.n, task.plant.n_inputs)
+        # The step kernel, its thread split and its arguments that change only at a reset.
+        self._threads = numba.get_num_threads() if self.sim.parallel else 0
+        self._state: tuple | None = None
+        # info of one row: one itemgetter over the row, then the int and bool entries typed.
+        self._row_names = [name for name, *_ in self._layout]
+        self._row_get = operator.itemgetter(*(slice(lo, hi) if kind == _VEC else lo
+                                              for _, lo, hi, kind in self._layout))
+        self._row_typed = [(name, kind) for name, _, _, kind in self._layout
+                           if kind in (_INT, _BOOL)]
 
     def seed(self, i: int, seed: int | None) -> None:
         self.rngs[i] = seeding.np_random(seed)[0]
@@ -354,6 +357,7 @@ class EpisodeBatch:
             self.clip_count[sel] = 0
             self.measurement[sel] = self.sim.outputs[sel]
             self.reference[sel] = self.task.reference(self.sim.t[sel])
+            self._state = None  # a reset may replace the simulator's road table
         return self.observation()
 
     def observation(self) -> np.ndarray:
@@ -375,31 +379,32 @@ class EpisodeBatch:
         whose named columns (:meth:`info`) make up ``info``.
         """
         a = np.asarray(action, dtype=np.float64)
-        task, sim = self.task, self.sim
-        if a.shape != (self.n, task.plant.n_inputs):
-            raise ValueError(f"actions must have shape {(self.n, task.plant.n_inputs)}, "
-                             f"got {a.shape}")
-        a = np.ascontiguousarray(a)
+        if a.shape != self._action_shape:
+            raise ValueError(f"actions must have shape {self._action_shape}, got {a.shape}")
+        if not a.flags.c_contiguous:
+            a = np.ascontiguousarray(a)
         act = self._all if active is None else np.ascontiguousarray(active, dtype=bool)
+        task, sim = self.task, self.sim
         if task.noise_std > 0:
             for i in np.flatnonzero(act):
                 self._noise[:, i] = self.rngs[i].normal(0.0, task.noise_std,
                                                         (task.substeps, task.n_outputs))
+        if self._state is None:
+            self._state = sim.state_args()
         table = np.empty((self.n, self._width))
         obs = np.empty((self.n, self.observation_space_dim), np.float32)
         terminated = np.empty(self.n, bool)
-        args = (sim.plant.tag, task.tag, _HOLD.spec.tag, sim.model_args(), sim.state_args(),
+        args = (sim.plant.tag, task.tag, _HOLD.spec.tag, sim.model_args(), self._state,
                 (self._force, self._noise, act), self._stats, task.substeps, a,
                 self._episode, self._task_args, (table, obs, terminated), self._scratch)
-        if sim.parallel:
-            threads = numba.get_num_threads()
-            ok = sim.kernel(("step", threads), _step_parallel, threads, *args,
-                            sim._work)(threads, *args, sim._work)
+        if self._threads:
+            ok = sim.kernel(("step", self._threads), _step_parallel, self._threads, *args,
+                            sim._work)(self._threads, *args, sim._work)
         else:
             ok = sim.kernel(("step",), _step_serial, *args)(*args)
         if not ok:
             raise ValueError(f"action must be finite, got {a}")
-        return obs, table[:, self._task_args[4][1]], terminated, table
+        return obs, table[:, self._c_reward], terminated, table
 
     @property
     def info_names(self) -> list[str]:
@@ -408,11 +413,12 @@ class EpisodeBatch:
 
     def info(self, table: np.ndarray, row: int | None = None) -> dict[str, Any]:
         """``info`` from a step's table: arrays over the batch, or scalars of one ``row``."""
-        if row is not None:
-            r = table[row]
-            values = r.tolist()
-            return {name: r[lo:hi] if kind == _VEC else _SCALAR[kind](values[lo])
-                    for name, lo, hi, kind in self._layout}
+        if row is not None:  # numpy values: vectors are views of the row, scalars numpy
+            info = dict(zip(self._row_names, self._row_get(table[row]), strict=True))
+            for name, kind in self._row_typed:
+                v = info[name]
+                info[name] = v > 0 if kind == _BOOL else np.int64(v)
+            return info
         out = {}
         for name, lo, hi, kind in self._layout:
             col = table[:, lo:hi] if kind == _VEC else table[:, lo]
