@@ -5,6 +5,8 @@ Importing the package registers ``AFO-MassSpringDamper-v0``, ``AFO-HalfCar-v0`` 
 ``gym.make("afo_gym:AFO-HalfCar-v0")`` works without a prior import.
 """
 
+from importlib.metadata import version as _version
+
 from afo_gym.control import Controller, ControllerSpec, register_controller
 from afo_gym.envs.registration import register_env
 from afo_gym.fuzzy import FuzzyGrid, Gaussian, Sigmoid, SmoothPartition, TriangularPartition
@@ -12,7 +14,7 @@ from afo_gym.observer import KAPPA_ALIASES, KAPPAS, ObserverConfig, kappa
 from afo_gym.plants import PLANTS, PlantSpec, register_plant
 from afo_gym.sim import Simulator, Status
 
-__version__ = "0.1.0"
+__version__ = _version("afo-gym")  # defined in pyproject.toml only
 
 __all__ = [
     "KAPPAS", "KAPPA_ALIASES", "PLANTS", "Controller", "ControllerSpec", "FuzzyGrid",

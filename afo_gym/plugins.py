@@ -21,15 +21,18 @@ from __future__ import annotations
 
 import hashlib
 import inspect
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numba
 from numba import types
+from numba.core import event
 from numba.extending import NativeValue, models, register_model, typeof_impl, unbox
 
-__all__ = ["Tag", "TagType", "entry_point", "fingerprint", "lookup", "register"]
+__all__ = ["Tag", "TagType", "compile_notice", "entry_point", "fingerprint", "lookup",
+           "register"]
 
 
 class TagType(types.Type):
@@ -80,7 +83,7 @@ def fingerprint(*kernels: Callable) -> str:
         except (OSError, TypeError):
             code = fn.__code__
             h.update(code.co_code + repr(code.co_consts).encode())
-        h.update(fn.__qualname__.encode())
+        h.update(f"{fn.__module__}.{fn.__qualname__}".encode())  # cached cores name it
     return h.hexdigest()[:12]
 
 
@@ -98,14 +101,44 @@ def lookup(tag_type: Any, kind: str) -> Any:
     return None
 
 
+def compile_notice(dispatcher: Any, sig: tuple) -> str:
+    """The line :func:`entry_point` prints when it compiles ``dispatcher`` for ``sig``:
+    what (function and plug-ins), roughly how long, and where numba caches the result."""
+    fn = dispatcher.py_func
+    tags = ", ".join(f"{t.kind} {t.plugin}" for t in sig if isinstance(t, TagType))
+    where = getattr(dispatcher._cache, "_cache_path", None)
+    return (f"afo-gym: compiling {fn.__module__}.{fn.__qualname__}" + (f" ({tags})" if tags
+            else "") + " with numba, once: about 0.5-2 min; "
+            + (f"cached in {where} (set NUMBA_CACHE_DIR to move it)" if where
+               else "not cached"))
+
+
+class _CompileNotice(event.Listener):
+    """Prints :func:`compile_notice` when numba starts compiling ``dispatcher`` for ``sig``:
+    its "numba:compile" event fires only after a cache miss."""
+
+    def __init__(self, dispatcher: Any, sig: tuple) -> None:
+        self.dispatcher, self.sig = dispatcher, sig
+
+    def on_start(self, ev: event.Event) -> None:
+        if ev.data["dispatcher"] is self.dispatcher:
+            print(compile_notice(self.dispatcher, self.sig), file=sys.stderr, flush=True)
+
+    def on_end(self, ev: event.Event) -> None:
+        pass
+
+
 def entry_point(dispatcher: Any, *args: Any) -> Callable:
     """The compiled function of ``dispatcher`` for the types of ``args`` (compiled, or loaded
     from numba's cache, on the first request).
 
-    Calling it skips numba's per-call typing of every argument, so every later call MUST pass
-    arguments of exactly these types (same dtypes, dimensions, layouts, tags).
+    A cache miss (the first use after an install, or after an edit of the kernels) compiles
+    for a minute or so: :func:`compile_notice` goes to stderr first; a cache hit is silent.
+    Calling the result skips numba's per-call typing of every argument, so every later call
+    MUST pass arguments of exactly these types (same dtypes, dimensions, layouts, tags).
     """
     sig = tuple(numba.typeof(a) for a in args)
     if sig not in dispatcher.overloads:
-        dispatcher.compile(sig)
+        with event.install_listener("numba:compile", _CompileNotice(dispatcher, sig)):
+            dispatcher.compile(sig)
     return dispatcher.overloads[sig].entry_point

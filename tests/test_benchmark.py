@@ -1,28 +1,19 @@
-"""scripts/benchmark.py (smoke matrix) and scripts/evaluate.py (on a tiny trained model)."""
+"""afo-gym benchmark (smoke matrix), evaluate (on a tiny trained model) and bench-envs."""
 
 from __future__ import annotations
 
 import csv
-import importlib
 import math
-import sys
 from pathlib import Path
 
 import pytest
 
-from agents.harness import backstepping, evaluate
+from afo_gym.commands import bench_core, bench_envs, benchmark, evaluate, train
+from agents.harness import backstepping
+from agents.harness import evaluate as harness_evaluate
 
-SCRIPTS = str(Path(__file__).resolve().parents[1] / "scripts")
-
-
-def load_script(name: str):
-    """A script as a module; importable by name, as spawned workers need."""
-    if SCRIPTS not in sys.path:
-        sys.path.insert(0, SCRIPTS)
-    return importlib.import_module(name)
-
-
-benchmark = load_script("benchmark")
+RIDE = ("rms_heave_acc", "peak_heave_acc", "wk_rms_heave_acc", "rms_pitch_acc", "rms_travel",
+        "max_travel", "dtl_front", "dtl_rear")
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
@@ -37,16 +28,20 @@ def smoke(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
+def rows(smoke) -> list[dict[str, str]]:
+    return read_csv(smoke / "benchmark.csv")
+
+
+@pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("tiny")
-    return load_script("train_sb3").main([
+    return train.main([
         "--total-timesteps", "512", "--n-envs", "4", "--out", str(out), "--no-progress",
         "--eval-freq", "100000", "--checkpoint-freq", "100000",
         "--algo-kwargs", '{"n_steps": 64, "batch_size": 64, "n_epochs": 1}'])
 
 
-def test_smoke_csv_has_one_finite_row_per_cell(smoke):
-    rows = read_csv(smoke / "benchmark.csv")
+def test_smoke_writes_one_row_per_cell(smoke, rows):
     required = {"controller", "observer", "scenario", "seed", "rms_heave_acc",
                 "rms_estimation_error", *benchmark.METRIC_COLUMNS,
                 *(f"price_{m}" for m in benchmark.PRICE_METRICS)}
@@ -62,24 +57,51 @@ def test_smoke_csv_has_one_finite_row_per_cell(smoke):
         assert r["terminated"] == "False" and int(r["length"]) == benchmark.SMOKE["steps"]
         assert all(math.isfinite(float(r[m])) for m in benchmark.METRIC_COLUMNS
                    if m not in ("terminated", "diverged"))
-        prices = [float(r[f"price_{m}"]) for m in benchmark.PRICE_METRICS]
-        assert all(map(math.isfinite, prices)) == (r["feed"] == "estimate")
     for name in ("summary.md", "price_of_estimation.png", *(f"traces_{s}.png" for s in scen)):
         assert (smoke / name).stat().st_size > 0
+    summary = (smoke / "summary.md").read_text()
+    assert "afo-gym benchmark --smoke" in summary
+    assert all(f"## Scenario `{s}`" in summary for s in scen)
 
 
-def test_price_of_estimation_on_the_bump(smoke):
-    rows = read_csv(smoke / "benchmark.csv")
+def test_price_is_the_ratio_of_the_paired_rows(rows):
+    truth = {(r["controller"].removesuffix("-true"), r["scenario"], r["seed"]): r
+             for r in rows if r["feed"] == "true"}
+    estimate = [r for r in rows if r["feed"] == "estimate"]
+    assert len(estimate) == 2 * 3  # backstepping-est under 3 observers on 2 scenarios
+    for r in estimate:
+        ref = truth[(r["controller"].removesuffix("-est"), r["scenario"], r["seed"])]
+        for m in benchmark.PRICE_METRICS:
+            assert float(r[f"price_{m}"]) == pytest.approx(float(r[m]) / float(ref[m]),
+                                                           rel=1e-12)
+    for r in rows:
+        if r["feed"] != "estimate":
+            assert all(math.isnan(float(r[f"price_{m}"])) for m in benchmark.PRICE_METRICS)
+
+
+def test_passive_has_no_force_and_ignores_the_estimate(rows):
+    for scenario in benchmark.SMOKE["scenarios"]:
+        passive = [r for r in rows if r["controller"] == "passive" and r["scenario"] == scenario]
+        assert len(passive) == len(benchmark.SMOKE["observers"])
+        assert all(float(r["control_effort"]) == float(r["control_energy"]) == 0.0
+                   for r in passive)
+        # the observer changes what passive is shown, never what it does
+        assert len({tuple(r[m] for m in RIDE) for r in passive}) == 1
+        assert len({r["rms_estimation_error"] for r in passive}) == len(passive)
+        active = [r for r in rows if r["controller"] != "passive" and r["scenario"] == scenario]
+        assert all(float(r["control_effort"]) > 0 and float(r["control_energy"]) > 0
+                   for r in active)
+        # law (46) on the true state is the most comfortable row
+        best = min(active, key=lambda r: float(r["rms_heave_acc"]))
+        assert best["controller"] == "backstepping-true"
+
+
+def test_price_of_estimation_on_the_bump(rows):
     bump = {(r["controller"], r["observer"]): r for r in rows if r["scenario"] == "bump"}
     est = bump[("backstepping-est", benchmark.DEFAULT_OBSERVER)]
-    true = bump[("backstepping-true", benchmark.DEFAULT_OBSERVER)]
     price = float(est["price_rms_heave_acc"])
-    assert price == pytest.approx(float(est["rms_heave_acc"]) / float(true["rms_heave_acc"]))
     assert price > 1.0  # fed x̂, law (46) does not beat itself fed x
     assert 1.0 < float(bump[("backstepping-est", "ekf")]["price_rms_heave_acc"]) < price
-    # the passive rows differ only in the estimate they ignore
-    assert bump[("passive", "ekf")]["rms_heave_acc"] == \
-        bump[("passive", benchmark.DEFAULT_OBSERVER)]["rms_heave_acc"]
     assert float(bump[("passive", "ekf")]["rms_estimation_error"]) < \
         float(bump[("passive", benchmark.DEFAULT_OBSERVER)]["rms_estimation_error"])
 
@@ -103,23 +125,48 @@ def test_benchmark_with_a_model_and_unknown_names(tiny_model, tmp_path):
 
 
 def test_evaluate_scores_a_policy_next_to_the_baselines(tiny_model, tmp_path):
-    out = tmp_path / "eval.csv"
-    rows = load_script("evaluate").main(["--model", str(tiny_model), "--seeds", "2",
-                                         "--scenarios", "bump,iso_C_25",
-                                         "--max-episode-steps", "40", "--out", str(out)])
-    assert len(read_csv(out)) == len(rows) == 2 * 3 * 2
+    rows = evaluate.main(["--model", str(tiny_model), "--seeds", "2", "--no-progress",
+                          "--scenarios", "bump,iso_C_25", "--max-episode-steps", "40",
+                          "--out", str(tmp_path)])
+    assert len(read_csv(tmp_path / "evaluation.csv")) == len(rows) == 2 * 3 * 2
     assert {r["controller"] for r in rows} == {"policy", "passive", "backstepping"}
     mine = [r for r in rows if r["controller"] == "backstepping" and r["scenario"] == "iso_C_25"]
-    direct = evaluate("AFO-HalfCar-v0", benchmark.SCENARIOS["iso_C_25"], backstepping, [0, 1],
-                      max_episode_steps=40)
+    direct = harness_evaluate("AFO-HalfCar-v0", benchmark.SCENARIOS["iso_C_25"], backstepping,
+                              [0, 1], max_episode_steps=40)
     assert [{k: r[k] for k in d} for r, d in zip(mine, direct, strict=True)] == direct
     assert all(math.isfinite(r["rms_heave_acc"]) for r in rows)
 
 
-def test_bench_envs_ratios_are_medians_of_paired_rounds(capsys):
-    res = load_script("bench_envs").main(["--seconds", "0.02", "--rounds", "3"])
+def test_train_names_the_algorithms_of_agents_sb3():
+    from agents.sb3 import ALGOS
+
+    assert set(train.ALGO_NAMES) == set(ALGOS)
+
+
+def test_bench_envs_ratios_are_medians_of_paired_rounds(tmp_path, capsys):
+    res = bench_envs.main(["--seconds", "0.02", "--rounds", "3", "--no-progress",
+                           "--out", str(tmp_path)])
     vec, single = res["samples"]["half_car_vec_256"], res["samples"]["half_car"]
     assert len(vec) == len(single) == 3 and min(vec + single) > 0
     paired = sorted(v / s for v, s in zip(vec, single, strict=True))
     assert res["vec256_vs_single"] == pytest.approx(paired[1])
-    assert "vector N=256 ≥ 5× single" in capsys.readouterr().out
+    # the printed verdict follows the measured ratio, whichever way it went
+    met = res["vec256_vs_single"] >= 5.0
+    assert f"vector N=256 ≥ 5× single: {res['vec256_vs_single']:.2f} " \
+           f"({'met' if met else 'MISSED'})" in capsys.readouterr().out
+    assert (tmp_path / "bench_envs.json").stat().st_size > 0
+
+
+@pytest.mark.parametrize("key, value, expected", [
+    ("vec256_vs_single", 4.99, "MISSED"), ("vec256_vs_single", 5.0, "met"),
+    ("half_car_vs_pendulum", 0.24, "MISSED"), ("half_car_vs_pendulum", 0.43, "met")])
+def test_bench_envs_verdict_is_the_target_comparison(key, value, expected):
+    assert bench_envs.verdict({key: value}, key) == expected
+
+
+def test_bench_core_compares_the_core_with_the_dense_reference():
+    step = bench_core.bench_step(n_steps=20, repeats=2)
+    assert step["steps"] == 20 and step["max_abs_x_hat"] > 1e-3  # x̂ moved: not vacuous
+    assert step["max_abs_diff_x"] < 1e-12 and step["max_abs_diff_x_hat"] < 1e-12
+    assert step["max_abs_diff_theta_final"] < 1e-9
+    assert step["ratio"] == pytest.approx(step["ref_s_per_substep"] / step["core_s_per_substep"])
