@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "afo_gym"
-#: The layers above the core: the envs, and the commands (which sit on top of everything).
-UPPER = ("envs", "commands")
+#: The layers above the core: the envs and the env wrappers, and the commands (which sit on
+#: top of everything).
+UPPER = ("envs", "wrappers", "commands")
 CORE = sorted(p for p in PACKAGE.rglob("*.py")
               if not set(UPPER) & set(p.relative_to(PACKAGE).parts)
               and p.name not in ("__init__.py", "__main__.py", "cli.py")
