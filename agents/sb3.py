@@ -1,6 +1,6 @@
 """Stable-Baselines3 helpers: vectorised training envs and saved policies as controllers.
 
-A training run (``scripts/train_sb3.py``) writes ``model.zip``, ``vecnormalize.pkl``
+A training run (``afo-gym train``) writes ``model.zip``, ``vecnormalize.pkl``
 (observation statistics) and ``settings.json`` into one folder;
 :func:`load_policy` turns that folder back into a controller with ``predict``.
 """
@@ -58,7 +58,7 @@ class SB3Policy:
 
 
 def load_policy(model_dir: str | Path, device: str = "cpu") -> SB3Policy:
-    """Load ``model.zip`` (+ ``vecnormalize.pkl``, ``settings.json``) written by train_sb3."""
+    """Load ``model.zip`` (+ ``vecnormalize.pkl``, ``settings.json``) written by afo-gym train."""
     model_dir = Path(model_dir)
     settings_path = model_dir / SETTINGS_FILE
     if not (model_dir / MODEL_FILE).exists() or not settings_path.exists():
