@@ -138,14 +138,20 @@ class DenseReference:
         """One step of dt of the additive Runge–Kutta method, u and noise held."""
         m, dt, t = self.method, self.dt, self.t
         s = m.stages
+
+        def combine(start: np.ndarray, weights: np.ndarray, ks: list) -> np.ndarray:
+            """start + dt Σ_l weights[l] ks[l] over the non-zero weights."""
+            out = start
+            for w, k in zip(weights, ks, strict=False):
+                if w != 0.0:
+                    out = out + (dt * w) * k
+            return out
+
         kx, kxe, kxi, kI = [], [], [], []
         for q in range(s):
-            X = self.x + dt * sum((m.a_explicit[q, l] * kx[l] for l in range(q)),
-                                  np.zeros_like(self.x))
-            R = self.x_hat + dt * sum((m.a_explicit[q, l] * kxe[l] + m.a_implicit[q, l]
-                                       * kxi[l] for l in range(q)), np.zeros_like(self.x))
-            II = self.I + dt * sum((m.a_explicit[q, l] * kI[l] for l in range(q)),
-                                   np.zeros_like(self.I))
+            X = combine(self.x, m.a_explicit[q], kx)
+            R = combine(combine(self.x_hat, m.a_explicit[q], kxe), m.a_implicit[q], kxi)
+            II = combine(self.I, m.a_explicit[q], kI)
             y = X[self.out_idx] + noise
             g = dt * m.a_implicit[q, q]
             r = R[self.out_idx] - y
@@ -163,10 +169,9 @@ class DenseReference:
             kxe.append(dxh)
             kxi.append(fi)
             kI.append(dI)
-        x = self.x + dt * sum(m.b_explicit[l] * kx[l] for l in range(s))
-        x_hat = self.x_hat + dt * sum(m.b_explicit[l] * kxe[l] + m.b_implicit[l] * kxi[l]
-                                      for l in range(s))
-        I = self.I + dt * sum(m.b_explicit[l] * kI[l] for l in range(s))
+        x = combine(self.x, m.b_explicit, kx)
+        x_hat = combine(combine(self.x_hat, m.b_explicit, kxe), m.b_implicit, kxi)
+        I = combine(self.I, m.b_explicit, kI)
         if not np.all(np.isfinite(x)):
             self.status = Status.PLANT_DIVERGED
             return

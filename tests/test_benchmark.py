@@ -147,19 +147,24 @@ def test_bench_envs_ratios_are_medians_of_paired_rounds(tmp_path, capsys):
     res = bench_envs.main(["--seconds", "0.02", "--rounds", "3", "--no-progress",
                            "--out", str(tmp_path)])
     vec, single = res["samples"]["half_car_vec_256"], res["samples"]["half_car"]
+    pend = res["samples"]["pendulum"]
     assert len(vec) == len(single) == 3 and min(vec + single) > 0
     paired = sorted(v / s for v, s in zip(vec, single, strict=True))
     assert res["vec256_vs_single"] == pytest.approx(paired[1])
+    paired = sorted(v / p for v, p in zip(vec, pend, strict=True))
+    assert res["vec256_vs_pendulum"] == pytest.approx(paired[1])
     # the printed verdict follows the measured ratio, whichever way it went
-    met = res["vec256_vs_single"] >= 5.0
-    assert f"vector N=256 ≥ 5× single: {res['vec256_vs_single']:.2f} " \
-           f"({'met' if met else 'MISSED'})" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    for key, (what, target) in bench_envs.TARGETS.items():
+        if key in res:
+            met = res[key] >= target
+            assert f"{what} ≥ {target:g}: {res[key]:.2f} ({'met' if met else 'MISSED'})" in out
     assert (tmp_path / "bench_envs.json").stat().st_size > 0
 
 
 @pytest.mark.parametrize("key, value, expected", [
-    ("vec256_vs_single", 4.99, "MISSED"), ("vec256_vs_single", 5.0, "met"),
-    ("half_car_vs_pendulum", 0.24, "MISSED"), ("half_car_vs_pendulum", 0.43, "met")])
+    ("vec256_vs_pendulum", 2.99, "MISSED"), ("vec256_vs_pendulum", 3.0, "met"),
+    ("half_car_vs_pendulum", 0.59, "MISSED"), ("half_car_vs_pendulum", 0.6, "met")])
 def test_bench_envs_verdict_is_the_target_comparison(key, value, expected):
     assert bench_envs.verdict({key: value}, key) == expected
 

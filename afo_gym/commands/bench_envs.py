@@ -1,14 +1,16 @@
 """Env throughput, measured in one process next to Pendulum-v1 (the speed anchor).
 
-    afo-gym bench-envs [--seconds 0.3] [--rounds 15] [--out DIR]
+    afo-gym bench-envs [--seconds 0.3] [--rounds 15] [--ppo] [--out DIR]
 
-Prints steps/s of AFO-HalfCar-v0 and AFO-MassSpringDamper-v0 through ``gym.make`` (with
-random actions, resets included), Pendulum-v1 through ``gym.make``, their ratio, and the
-native vector env's env-steps/s at N = 1, 16, 256 with its ratio to the single env.
-Every figure is measured in ``--rounds`` interleaved rounds and reported as the median; each
-ratio is the median of the per-round ratios (figure and reference measured back to back).
-Targets: AFO-HalfCar-v0 ≥ 0.25× Pendulum-v1; vector N = 256 ≥ 5× the single env.  Writes
-every sample to ``bench_envs.json`` in ``--out``.
+Prints steps/s of AFO-HalfCar-v0 (the paper's T1.1 and the stiff arctan term T1.5 with
+μ = 1, k_o = 1000) and AFO-MassSpringDamper-v0 through ``gym.make`` (random actions, resets
+included), Pendulum-v1 through ``gym.make``, and the native vector env's env-steps/s at
+N = 1, 16, 256.  Every figure is measured in ``--rounds`` interleaved rounds and reported as
+the median; each ratio is the median of the per-round ratios (figure and reference measured
+back to back).  ``--ppo`` adds SB3 PPO's wall-clock steps/s on AFO-HalfCar-v0 (native vector
+env through the SB3 adapter) against PPO on Pendulum-v1 (SB3's DummyVecEnv), same settings
+and wrappers, ``torch.set_flush_denormal(True)``, one torch thread.  Targets: see
+:data:`TARGETS`.  Writes every sample to ``bench_envs.json`` in ``--out``.
 """
 
 from __future__ import annotations
@@ -25,8 +27,16 @@ from tqdm import tqdm
 import afo_gym  # noqa: F401
 from afo_gym.commands import command_parser
 
-#: Figure → target ratio: AFO-HalfCar-v0 vs Pendulum-v1, vector N = 256 vs the single env.
-TARGETS = {"half_car_vs_pendulum": 0.25, "vec256_vs_single": 5.0}
+#: Figure → (what it compares, target ratio).
+TARGETS = {
+    "half_car_vs_pendulum": ("AFO-HalfCar-v0 / Pendulum-v1", 0.6),
+    "vec256_vs_pendulum": ("vector N=256 env-steps / Pendulum-v1 steps", 3.0),
+    "t15_vs_t11": ("AFO-HalfCar-v0 T1.5 / T1.1", 0.5),
+    "msd_vs_pendulum": ("AFO-MassSpringDamper-v0 / Pendulum-v1", 0.4),
+    "ppo_vs_pendulum": ("PPO on AFO-HalfCar-v0 / PPO on Pendulum-v1", 0.8),
+}
+#: The stiff corrective term of the #12 speed target (the env picks IMEX for it).
+STIFF = dict(kappa="T1.5", mu=1.0, k_o=1000.0)
 
 
 class SingleRate:
@@ -71,9 +81,38 @@ class VectorRate:
                 return steps / (time.perf_counter() - start)
 
 
+class PPORate:
+    """Wall-clock env-steps/s of SB3 PPO learning on an env (``n_envs`` copies), with
+    train_sb3's default PPO settings and the same VecMonitor + VecNormalize wrappers."""
+
+    def __init__(self, env_id: str, n_envs: int = 16, steps: int = 4096) -> None:
+        import torch
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+        from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+        from afo_gym.commands.train import default_algo_kwargs
+        from afo_gym.envs.sb3 import SB3VecEnv
+
+        torch.set_num_threads(1)
+        torch.set_flush_denormal(True)
+        venv = SB3VecEnv(env_id, num_envs=n_envs, seed=0) if env_id.startswith("AFO") \
+            else sb3_make_vec_env(env_id, n_envs=n_envs, seed=0)
+        venv = VecNormalize(VecMonitor(venv))
+        self.model = PPO("MlpPolicy", venv, seed=0, verbose=0,
+                         **default_algo_kwargs("PPO", n_envs))
+        self.steps = steps
+        self.model.learn(self.steps)  # warm-up
+
+    def __call__(self, seconds: float) -> float:
+        start = time.perf_counter()
+        self.model.learn(self.steps, reset_num_timesteps=False)
+        return self.steps / (time.perf_counter() - start)
+
+
 def verdict(res: dict, key: str) -> str:
     """"met" or "MISSED": whether the ratio ``res[key]`` reaches its target."""
-    return "met" if res[key] >= TARGETS[key] else "MISSED"
+    return "met" if res[key] >= TARGETS[key][1] else "MISSED"
 
 
 def parser() -> argparse.ArgumentParser:
@@ -82,6 +121,9 @@ def parser() -> argparse.ArgumentParser:
                    help="measuring time per figure and round")
     p.add_argument("--rounds", type=int, default=15,
                    help="interleaved rounds; each figure is the median over them")
+    p.add_argument("--ppo", action="store_true",
+                   help="also time SB3 PPO learning on AFO-HalfCar-v0 against Pendulum-v1 "
+                        "(needs the sb3 extra; 4096 steps per figure and round)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -94,10 +136,14 @@ def main(argv: list[str] | None = None) -> dict:
     # Each figure is measured right after the one it is compared with (the same slow or
     # fast spell of a shared machine hits both), and every ratio is the median of the
     # per-round ratios.
-    meters = {"pendulum": SingleRate("Pendulum-v1"), "half_car": SingleRate("AFO-HalfCar-v0")}
+    meters = {"pendulum": SingleRate("Pendulum-v1"), "half_car": SingleRate("AFO-HalfCar-v0"),
+              "half_car_t15": SingleRate("AFO-HalfCar-v0", **STIFF)}
     for n in (256, 16, 1):
         meters[f"half_car_vec_{n}"] = VectorRate("AFO-HalfCar-v0", n)
     meters["mass_spring_damper"] = SingleRate("AFO-MassSpringDamper-v0")
+    if args.ppo:
+        meters["ppo_pendulum"] = PPORate("Pendulum-v1")
+        meters["ppo_half_car"] = PPORate("AFO-HalfCar-v0")
     samples: dict[str, list[float]] = {k: [] for k in meters}
     for _ in tqdm(range(args.rounds), desc="bench-envs", unit="round",
                   disable=args.no_progress):
@@ -111,24 +157,34 @@ def main(argv: list[str] | None = None) -> dict:
         r = np.array(samples[key]) / np.array(samples[ref])
         return tuple(float(q) for q in np.percentile(r, [50, 25, 75]))
 
-    print(f"{'figure (median of ' + str(args.rounds) + ' rounds)':<34}{'steps/s':>12}"
+    print(f"{'figure (median of ' + str(args.rounds) + ' rounds)':<38}{'steps/s':>12}"
           f"{'ratio':>8}  (quartiles of the per-round ratio)")
-    print(f"{'Pendulum-v1 (gym.make)':<34}{res['pendulum']:>12,.0f}{1.0:>8.2f}")
+    print(f"{'Pendulum-v1 (gym.make)':<38}{res['pendulum']:>12,.0f}{1.0:>8.2f}")
     rows = [("half_car", "AFO-HalfCar-v0 (gym.make)", "pendulum", "× Pendulum"),
+            ("half_car_t15", "AFO-HalfCar-v0, T1.5 (gym.make)", "half_car", "× T1.1 env"),
             ("mass_spring_damper", "AFO-MassSpringDamper-v0 (gym.make)", "pendulum",
              "× Pendulum")]
     rows += [(f"half_car_vec_{n}", f"AFO-HalfCar-v0 vector N={n}", "half_car", "× single env")
              for n in (1, 16, 256)]
+    rows += [("half_car_vec_256", "AFO-HalfCar-v0 vector N=256", "pendulum", "× Pendulum")]
+    if args.ppo:
+        rows += [("ppo_pendulum", "PPO on Pendulum-v1", "ppo_pendulum", "(reference)"),
+                 ("ppo_half_car", "PPO on AFO-HalfCar-v0", "ppo_pendulum", "× PPO Pendulum")]
     for key, label, ref, unit in rows:
         mid, lo, hi = ratio(key, ref)
-        res[f"{key}_ratio"] = mid
-        print(f"{label:<34}{res[key]:>12,.0f}{mid:>8.2f}  {unit} ({lo:.2f}–{hi:.2f})")
-    res["half_car_vs_pendulum"] = res["half_car_ratio"]
-    res["vec256_vs_single"] = res["half_car_vec_256_ratio"]
-    print(f"targets: half-car ≥ {TARGETS['half_car_vs_pendulum']:g}× Pendulum: "
-          f"{res['half_car_vs_pendulum']:.2f} ({verdict(res, 'half_car_vs_pendulum')}); "
-          f"vector N=256 ≥ {TARGETS['vec256_vs_single']:g}× single: "
-          f"{res['vec256_vs_single']:.2f} ({verdict(res, 'vec256_vs_single')})")
+        res[f"{key}_vs_{ref}"] = mid
+        print(f"{label:<38}{res[key]:>12,.0f}{mid:>8.2f}  {unit} ({lo:.2f}–{hi:.2f})")
+    res["half_car_vs_pendulum"] = res["half_car_vs_pendulum"]
+    res["vec256_vs_pendulum"] = res["half_car_vec_256_vs_pendulum"]
+    res["vec256_vs_single"] = res["half_car_vec_256_vs_half_car"]
+    res["t15_vs_t11"] = res["half_car_t15_vs_half_car"]
+    res["msd_vs_pendulum"] = res["mass_spring_damper_vs_pendulum"]
+    if args.ppo:
+        res["ppo_vs_pendulum"] = res["ppo_half_car_vs_ppo_pendulum"]
+    print("targets:")
+    for key, (what, target) in TARGETS.items():
+        if key in res:
+            print(f"  {what} ≥ {target:g}: {res[key]:.2f} ({verdict(res, key)})")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_envs.json").write_text(json.dumps(res, indent=2) + "\n")
     print(f"-> {args.out / 'bench_envs.json'}")

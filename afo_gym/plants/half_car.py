@@ -119,17 +119,20 @@ def rhs_batch(t: float, x: np.ndarray, u: np.ndarray, w: np.ndarray,
     return out
 
 
-def observer_grid(ranges: tuple[tuple[float, float], ...] = OBSERVER_RANGES) -> FuzzyGrid:
-    """Three uniform triangles on each of the eight estimates (6561 rules)."""
+def observer_grid(ranges: tuple[tuple[float, float], ...] = OBSERVER_RANGES,
+                  m: int = 3) -> FuzzyGrid:
+    """``m`` uniform triangles on each of the eight estimates (3⁸ = 6561 rules for the
+    paper's m = 3)."""
     if len(ranges) != N_STATES:
         raise ValueError(f"ranges must give {N_STATES} (lo, hi) pairs, got {len(ranges)}")
-    return FuzzyGrid(tuple(TriangularPartition.uniform(lo, hi, 3) for lo, hi in ranges))
+    return FuzzyGrid(tuple(TriangularPartition.uniform(lo, hi, m) for lo, hi in ranges))
 
 
-def default_observer(ranges: tuple[tuple[float, float], ...] = OBSERVER_RANGES,
+def default_observer(ranges: tuple[tuple[float, float], ...] = OBSERVER_RANGES, m: int = 3,
                      **overrides: object) -> ObserverConfig:
-    """Observer (47): four high-gain (T1.1) subsystems, c₁ = c₂ = 50, σ = 0.1, k = 15."""
-    base = ObserverConfig(orders=ORDERS, grid=observer_grid(ranges),
+    """Observer (47): four high-gain (T1.1) subsystems, c₁ = c₂ = 50, σ = 0.1, k = 15, three
+    triangles per input (``m``)."""
+    base = ObserverConfig(orders=ORDERS, grid=observer_grid(ranges, m),
                           eta_index=tuple(range(N_STATES)), kappa="T1.1", k=15.0, c1=50.0,
                           c2=50.0, sigma=0.1)
     return base.replace(**overrides)
