@@ -6,6 +6,7 @@ import csv
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from afo_gym.commands import bench_core, bench_envs, benchmark, evaluate, train
@@ -170,8 +171,11 @@ def test_bench_envs_verdict_is_the_target_comparison(key, value, expected):
 
 
 def test_bench_core_compares_the_core_with_the_dense_reference():
-    step = bench_core.bench_step(n_steps=20, repeats=2)
+    step = bench_core.bench_step(n_steps=20, repeats=2, rounds=3)
     assert step["steps"] == 20 and step["max_abs_x_hat"] > 1e-3  # x̂ moved: not vacuous
     assert step["max_abs_diff_x"] < 1e-12 and step["max_abs_diff_x_hat"] < 1e-12
     assert step["max_abs_diff_theta_final"] < 1e-9
-    assert step["ratio"] == pytest.approx(step["ref_s_per_substep"] / step["core_s_per_substep"])
+    ref, core = (np.array(step["rounds_s"][k]) for k in ("reference", "core"))
+    assert len(ref) == len(core) == 3  # the ratio is the median of the paired rounds' ratios
+    assert step["ratio"] == pytest.approx(float(np.median(ref / core)))
+    assert step["core_s_per_substep"] == pytest.approx(float(np.median(core)) / 20)

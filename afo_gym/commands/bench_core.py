@@ -106,6 +106,7 @@ def bench_step(n_steps: int, repeats: int = 20, rounds: int = 5) -> dict[str, fl
         "steps": n_steps, "rounds": rounds, "ref_s_per_substep": per_ref,
         "core_s_per_substep": per_core,
         "ratio": float(np.median(np.array(t_ref) / np.array(t_core))),
+        "rounds_s": {"reference": t_ref, "core": t_core},
         "core_s_per_simulated_s": per_core / DT, "ref_s_per_simulated_s": per_ref / DT,
         "max_abs_diff_x": float(np.abs(core_x - traj_x).max()),
         "max_abs_diff_x_hat": float(np.abs(core_xh - traj_xh).max()),
