@@ -213,10 +213,11 @@ def _update(z, P, y, r, S, Kt, M):
         for j in range(NY):
             S[i, j] = P[2 * i, 2 * j] + (r[i] if i == j else 0.0)
     _solve_spd(S, Kt)  # Kᵀ = S⁻¹ H P
+    for i in range(NY):  # ν = y − H z of the prior (kept in M's first row, scratch here)
+        M[0, i] = y[i] - z[2 * i]
     for i in range(NY):
-        nu = y[i] - z[2 * i]
         for j in range(NZ):
-            z[j] += Kt[i, j] * nu
+            z[j] += Kt[i, j] * M[0, i]
     for i in range(NZ):  # M = (I − KH) P
         for j in range(NZ):
             acc = P[i, j]

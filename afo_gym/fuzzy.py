@@ -218,7 +218,9 @@ class FuzzyGrid:
         """The grid packed for the compiled core: ints (p, 3 + m) and floats (p, 2 + 2m).
 
         Integer columns: partition kind, size m_j, rule stride, MF kinds; float
-        columns: universe lo, hi, then MF parameters a (centre) and b (width/slope).
+        columns: universe lo, hi, then MF parameters a (centre) and b: 1/width of a
+        Gaussian, the slope of a sigmoid, 1/(c_{i+1} − c_i) after triangle i (the core
+        multiplies where it would divide).
         """
         p, mmax = self.n_inputs, max(self.sizes)
         ints = np.zeros((p, 3 + mmax), np.int64)
@@ -232,13 +234,14 @@ class FuzzyGrid:
             if isinstance(part, TriangularPartition):
                 ints[j, 0] = PART_TRIANGULAR
                 flts[j, 2 : 2 + part.size] = part.centers
+                flts[j, 2 + mmax : 1 + mmax + part.size] = 1.0 / np.diff(part.centers)
                 continue
             ints[j, 0] = PART_SMOOTH
             for i, mf in enumerate(part.mfs):
                 gauss = isinstance(mf, Gaussian)
                 ints[j, 3 + i] = MF_GAUSSIAN if gauss else MF_SIGMOID
                 flts[j, 2 + i] = mf.center
-                flts[j, 2 + mmax + i] = mf.width if gauss else mf.slope
+                flts[j, 2 + mmax + i] = 1.0 / mf.width if gauss else mf.slope
         return ints, flts
 
 
@@ -248,7 +251,7 @@ class FuzzyGrid:
 # core's inner loops cost more than the arithmetic.
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def input_memberships(fzi, fzf, j, eta_j, vals, q):
     """Normalised memberships of input j into ``vals[q, j]`` (vals: (rows, p, m_max));
     returns the first active index.
@@ -263,7 +266,7 @@ def input_memberships(fzi, fzf, j, eta_j, vals, q):
         i = 0
         while i < m - 2 and e > fzf[j, 3 + i]:
             i += 1
-        w = (e - fzf[j, 2 + i]) / (fzf[j, 3 + i] - fzf[j, 2 + i])
+        w = (e - fzf[j, 2 + i]) * fzf[j, 2 + mmax + i]
         vals[q, j, 0] = 1.0 - w
         vals[q, j, 1] = w
         return i
@@ -271,7 +274,7 @@ def input_memberships(fzi, fzf, j, eta_j, vals, q):
     for i in range(m):
         c, wb = fzf[j, 2 + i], fzf[j, 2 + mmax + i]
         if fzi[j, 3 + i] == MF_GAUSSIAN:
-            v = np.exp(-((e - c) ** 2) / wb)
+            v = np.exp(-((e - c) ** 2) * wb)
         else:
             v = 1.0 / (1.0 + np.exp(-wb * (e - c)))
         vals[q, j, i] = v
@@ -281,7 +284,7 @@ def input_memberships(fzi, fzf, j, eta_j, vals, q):
     return 0
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def cell_memberships(fzi, fzf, eta, q, starts, lens, vals):
     """Per-input factors of ψ(η) into row q: first active index, count and values of each
     input.
@@ -316,7 +319,7 @@ def kron_rows(fzi, starts, lens, idx):
     return n
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def kron_weights(lens, vals, q, j0, j1, w):
     """ψ at the cell's rules over inputs j0..j1-1 of row q (same order as
     :func:`kron_rows`) into ``w[q]``: products of the factors; returns their count."""
@@ -339,15 +342,26 @@ def kron_weights(lens, vals, q, j0, j1, w):
     return n
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def psi_dot(starts, lens, vals, a, b):
     """ψ(η_a)ᵀψ(η_b) from the per-input factors of rows a and b (ψ is a Kronecker product)."""
     prod = 1.0
     for j in range(starts.shape[1]):
-        s = 0.0
-        for c1 in range(lens[a, j]):
-            c2 = starts[a, j] + c1 - starts[b, j]
-            if 0 <= c2 < lens[b, j]:
-                s += vals[a, j, c1] * vals[b, j, c2]
+        d = starts[a, j] - starts[b, j]
+        if lens[a, j] == 2 and lens[b, j] == 2:  # triangles: the two cells overlap in 2, 1, 0
+            if d == 0:
+                s = vals[a, j, 0] * vals[b, j, 0] + vals[a, j, 1] * vals[b, j, 1]
+            elif d == 1:
+                s = vals[a, j, 0] * vals[b, j, 1]
+            elif d == -1:
+                s = vals[a, j, 1] * vals[b, j, 0]
+            else:
+                return 0.0
+        else:
+            s = 0.0
+            for c1 in range(lens[a, j]):
+                c2 = c1 + d
+                if 0 <= c2 < lens[b, j]:
+                    s += vals[a, j, c1] * vals[b, j, c2]
         prod *= s
     return prod

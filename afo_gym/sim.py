@@ -113,7 +113,7 @@ def _cell_shape(fzi):
     return lens, n, split, na
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _cell_moved(cell, starts, q):
     """Whether the active cell ``starts[q]`` differs from the loaded one ``cell``."""
     for j in range(cell.shape[0]):
@@ -308,7 +308,7 @@ def _carve(wf, wi, ns, nx, nu, nw, nsub, p, mmax, nact, na, lanes, npp):
              ftrue, coef, DX, XF, UX, pb), (starts, lens, rows))
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _stage_values(q, dt, tab, x, xh, bi, kx, kxe, kxi, X, R):
     """Stage q's plant state X and the observer's R (before its implicit correction)."""
     for i in range(X.shape[0]):
@@ -322,7 +322,7 @@ def _stage_values(q, dt, tab, x, xh, bi, kx, kxe, kxi, X, R):
         R[i] = acc_h
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _stage_correction(q, ci, cf, gains, tab, orders, offsets, X, R, XH, noise, step, bi, e1,
                       kxi):
     """Solve the implicit corrective term of stage q per subsystem (module docstring, 2.);
@@ -343,7 +343,7 @@ def _stage_correction(q, ci, cf, gains, tab, orders, offsets, X, R, XH, noise, s
     return ok
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _stage_exogenous(road, bi, pos, w):
     """The exogenous input at half-step position ``pos`` of the table (clamped at its end)."""
     last = road.shape[1] - 1
@@ -357,7 +357,7 @@ def _stage_exogenous(road, bi, pos, w):
             w[j] = road[bi, i0, j] + frac * (road[bi, i0 + 1, j] - road[bi, i0, j])
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _stage_fuzzy(q, s, adapt, c2, inv1, force, alpha, beta, fzi, fzf, eta, Jb, block, cell,
                  plen, split, rows, starts, lens, vals, wa, wb, psi, gather, pd, G, e1, fhat):
     """θᵀψ(η̂_q) of every subsystem from the PI state (eq. 5, 12, 40): memberships, the
@@ -512,7 +512,7 @@ def _record(rec, row, bi, t, X, XH, u, fhat, ftrue, th2):
         rec[row, bi, c] = np.sqrt(max(th2, 0.0))
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _commit(bi, dt, tab, x, xh, kx, kxe, kxi, bound, status, xn, xhn):
     """x, x̂ at the end of the step from the stage derivatives (``xn``, ``xhn``: scratch);
     False (and the status set, the state left as it was) if the plant or the observer left
@@ -539,7 +539,7 @@ def _commit(bi, dt, tab, x, xh, kx, kxe, kxi, bound, status, xn, xhn):
     return True
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, inline="always", _nrt=False)
 def _adapt(bi, s, alpha, beta, G, psi, starts, Jb, block, cell, fzi, plen, rows, coef, dv,
            aux, status):
     """The PI law's step: s ← R(−a h) s and J += the stage forcings / s (module docstring)."""
@@ -615,7 +615,7 @@ def _theta_element(bi, model, state, eta, starts, lens, vals, rows, wa, wb, psi,
     norm[bi] = np.sqrt(max(th2, 0.0))
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _theta_stats(b0, b1, model, state, norm, fhat):
     """‖θ‖ and θ_iᵀψ(η̂) at the current state of elements b0..b1-1 (scratch: the state's)."""
     fzi, pp, gains, tab, shape = model[4], model[2], model[6], model[7], model[9]
