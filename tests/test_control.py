@@ -71,3 +71,56 @@ def test_bad_state_raises(bad):
 def test_gains_validation(name, value):
     with pytest.raises(ValueError, match=name):
         BacksteppingGains(**{name: value})
+
+
+def _law46_restated(x, p: HalfCarParams, g: BacksteppingGains) -> np.ndarray:
+    """docs/model.md §6, law (46), written out term by term."""
+    kap, c1, c2 = g.kappa, g.c1, g.c2
+    c, s = np.cos(x[2]), np.sin(x[2])
+    z_sf, z_sr = x[0] - p.a * s, x[0] + p.b * s
+    z1 = x[0] + kap * (p.m_s * x[1] + p.m_uf * x[5] + p.m_ur * x[7])
+    z2 = x[1] - kap * ((p.K_tf + p.K_tr) * x[0] - (p.a * p.K_tf - p.b * p.K_tr) * s
+                       - p.K_tf * (z_sf - x[4]) - p.K_tr * (z_sr - x[6])) + c1 * z1
+    u1 = p.m_s * (kap * (p.K_tf + p.K_tr) * x[1] - kap * p.K_tf * (x[1] - p.a * x[3] * c - x[5])
+                  + (c1**2 - 1) * z1) + (p.B_f + p.B_r) * x[1] + p.k_f * (z_sf - x[4]) \
+        - p.B_f * x[5]
+    u2 = p.m_s * (-kap * (p.a * p.K_tf - p.b * p.K_tr) * x[3] * c
+                  - kap * p.K_tr * (x[1] + p.b * x[3] * c - x[7]) - (c1 + c2) * z2) \
+        - (p.a * p.B_f - p.b * p.B_r) * x[3] * c + p.k_r * (z_sr - x[6]) - p.B_r * x[7]
+    return np.array([z1, z2, u1, u2])
+
+
+@pytest.mark.parametrize("params, gains", CASES)
+def test_law46_is_the_restated_formula(params, gains):
+    """Each force on its own (the error dynamics above fix only u1 + u2)."""
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        x = rng.normal(size=8) * [0.05, 0.5, 0.2, 0.5, 0.02, 1.0, 0.02, 1.0]
+        expected = _law46_restated(x, params, gains)
+        np.testing.assert_allclose(backstepping_errors(x, params, gains), expected[:2],
+                                   rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(backstepping_force(x, params, gains), expected[2:],
+                                   rtol=1e-10, atol=1e-8)
+
+
+def test_gains_default_to_the_papers():
+    """c₁ = c₂ = 1, κ = 0.000003 (Example 2)."""
+    g = BacksteppingGains()
+    assert (g.c1, g.c2, g.kappa) == (1.0, 1.0, 3e-6)
+
+
+def test_square_wave_is_example1s_input():
+    """u = +A for (t mod P) < P/2, else −A (docs/model.md §5: A = 1, P = 2 s), run in the core."""
+    from afo_gym.control import Controller
+    from afo_gym.paper import example1_observer
+    from afo_gym.plants import MASS_SPRING_DAMPER
+    from afo_gym.sim import Simulator
+
+    amp, period, dt = 0.7, 0.3, 1e-3
+    sim = Simulator(MASS_SPRING_DAMPER, example1_observer(kappa="T1.1"), 1, dt)
+    sim.reset([0.0, 0.0], [0.0, 0.0])
+    rec = sim.advance(900, controller=Controller.square_wave(amp, period), record_every=1)
+    t = rec.t[:, 0]
+    expected = np.where((t % period) < period / 2, amp, -amp)
+    np.testing.assert_array_equal(rec.u[:, 0, 0], expected)
+    assert np.mean(expected > 0) == pytest.approx(0.5, abs=0.01)  # three whole periods

@@ -156,8 +156,12 @@ def test_prediction_follows_the_nonlinear_plant():
     assert errors[2] < 1e-12  # the same 1 ms RK4 steps as the plant
 
 
-def test_jacobian_matches_differences_of_the_plant_rhs():
-    p, rng = HalfCarParams().to_array(), np.random.default_rng(3)
+@pytest.mark.parametrize("params", [HalfCarParams(), "asymmetric"], ids=["nominal", "asymmetric"])
+def test_jacobian_matches_differences_of_the_plant_rhs(params):
+    """∂ż/∂z by central differences of the plant's rhs, also with front ≠ rear constants (the
+    nominal car has m_uf = m_ur, K_tf = K_tr, k_f = k_r, B_f = B_r: a swapped index hides)."""
+    params = ASYMMETRIC if params == "asymmetric" else params
+    p, rng = params.to_array(), np.random.default_rng(3)
     for _ in range(5):
         z = rng.normal(size=10) * [0.05, 0.5, 0.3, 1.0, 0.05, 1.0, 0.05, 1.0, 0.05, 0.05]
         u = rng.normal(size=2) * 500.0
@@ -165,7 +169,8 @@ def test_jacobian_matches_differences_of_the_plant_rhs():
         _jacobian(z, u, p, A)
 
         def f(zz, u=u):
-            return np.concatenate([half_car.rhs_batch(0.0, zz[:8], u, zz[8:])[0], [0.0, 0.0]])
+            return np.concatenate([half_car.rhs_batch(0.0, zz[:8], u, zz[8:], params)[0],
+                                   [0.0, 0.0]])
 
         h = 1e-6
         num = np.stack([(f(z + h * e) - f(z - h * e)) / (2 * h) for e in np.eye(10)], axis=1)
@@ -283,3 +288,122 @@ def test_settings_defaults():
     q = s.process_intensity()
     assert q.shape == (10,) and np.all(q[[0, 2, 4, 6]] == 0) and np.all(q[8:] == s.road_intensity)
     np.testing.assert_array_equal(HalfCarEKF(s, n=2).P[1], np.diag(np.square(s.initial_std)))
+
+
+# ---------------------------------------------------------------------------------------------
+# One predict and one update, against the textbook formulas (module docstring of afo_gym.ekf)
+
+ASYMMETRIC = HalfCarParams(m_s=500.0, m_uf=55.0, m_ur=70.0, J_y=700.0, a=1.2, b=1.5,
+                           k_f=15000.0, k_r=19000.0, B_f=900.0, B_r=1300.0, K_tf=180000.0,
+                           K_tr=210000.0)
+
+
+def _random_spd(rng: np.random.Generator, n: int = 10) -> np.ndarray:
+    M = rng.normal(size=(n, n)) * 0.05
+    return M @ M.T + np.diag(rng.uniform(1e-4, 1e-2, n))
+
+
+def _f10(z: np.ndarray, u: np.ndarray, params: HalfCarParams) -> np.ndarray:
+    """ż of the filter state: the plant's rhs with w = the road estimate; the road constant."""
+    return np.concatenate([half_car.rhs_batch(0.0, z[:8], u, z[8:], params)[0], [0.0, 0.0]])
+
+
+@pytest.mark.parametrize("params", [HalfCarParams(), ASYMMETRIC], ids=["nominal", "asymmetric"])
+def test_one_predict_step_is_rk4_and_the_trapezoidal_covariance(params):
+    """z ← RK4 of ż = f(z, u); P ← Φ P Φᵀ + h (Φ Q_c Φᵀ + Q_c)/2 with Φ = Σ_{k≤4} (A h)ᵏ/k!
+    and A the Jacobian at the step's start."""
+    from afo_gym.ekf import _predict
+
+    rng = np.random.default_rng(11)
+    p = params.to_array()
+    z0 = rng.normal(size=10) * [0.03, 0.3, 0.2, 0.5, 0.02, 0.8, 0.02, 0.8, 0.02, 0.02]
+    u, h = rng.normal(size=2) * 400.0, 2e-3
+    P0 = _random_spd(rng)
+    qc = EKFSettings(params=params).process_intensity()
+    z, P = z0.copy(), P0.copy()
+    _predict(z, P, u, h, p, qc, np.empty((10, 10)), np.empty((10, 10)), np.empty((10, 10)))
+
+    k1 = _f10(z0, u, params)
+    k2 = _f10(z0 + h / 2 * k1, u, params)
+    k3 = _f10(z0 + h / 2 * k2, u, params)
+    k4 = _f10(z0 + h * k3, u, params)
+    np.testing.assert_allclose(z, z0 + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), rtol=1e-13,
+                               atol=1e-15)
+    A = np.empty((10, 10))
+    _jacobian(z0, u, p, A)  # tested against differences of the plant's rhs below
+    Ah = A * h
+    phi = sum(np.linalg.matrix_power(Ah, k) / np.prod(np.arange(1, k + 1)) for k in range(5))
+    Qc = np.diag(qc)
+    expected = phi @ P0 @ phi.T + h * (phi @ Qc @ phi.T + Qc) / 2
+    np.testing.assert_allclose(P, expected, rtol=1e-12, atol=1e-16)
+    assert np.all(qc[[1, 3, 5, 7]] == EKFSettings().accel_psd[0]) and np.all(qc[8:] > 0)
+
+
+def _one_update(seed: int = 12):
+    """(z0, P0, y, r, z, P): a random prior, a measurement and _update's posterior."""
+    from afo_gym.ekf import _update
+
+    rng = np.random.default_rng(seed)
+    z0, P0 = rng.normal(size=10) * 0.02, _random_spd(rng)
+    y = rng.normal(size=4) * 0.02
+    r = np.array([1e-6, 4e-6, 2e-6, 9e-6])
+    z, P = z0.copy(), P0.copy()
+    _update(z, P, y, r, np.empty((4, 4)), np.empty((4, 10)), np.empty((10, 10)))
+    return z0, P0, y, r, z, P
+
+
+def _gain(P0: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """H picking [x1, x3, x5, x7] and K = P Hᵀ(H P Hᵀ + R)⁻¹."""
+    H = np.zeros((4, 10))
+    H[np.arange(4), [0, 2, 4, 6]] = 1.0
+    return H, P0 @ H.T @ np.linalg.inv(H @ P0 @ H.T + np.diag(r))
+
+
+def test_one_update_covariance_is_the_joseph_form():
+    """P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ, symmetric."""
+    _, P0, _, r, _, P = _one_update()
+    H, K = _gain(P0, r)
+    IKH = np.eye(10) - K @ H
+    np.testing.assert_allclose(P, IKH @ P0 @ IKH.T + K @ np.diag(r) @ K.T, rtol=1e-8,
+                               atol=1e-14)
+    np.testing.assert_array_equal(P, P.T)
+
+
+def test_one_update_mean_is_the_kalman_update():
+    """z ← z + K (y − H z), one innovation vector from the prior mean."""
+    z0, P0, y, r, z, _ = _one_update()
+    H, K = _gain(P0, r)
+    np.testing.assert_allclose(z, z0 + K @ (y - H @ z0), rtol=1e-10, atol=1e-15)
+
+
+def test_public_step_is_substeps_of_predict_then_one_update():
+    """HalfCarEKF.step(y, u, dt) with substeps = 2: two predictions of dt/2 from the reset
+    state (z = [x̂0, 0, 0], P = diag(initial_std²)), then one update with y and R =
+    diag(meas_std²)."""
+    from afo_gym.ekf import _predict, _update
+
+    settings = EKFSettings(substeps=2, meas_std=(1e-3, 2e-3, 1.5e-3, 3e-3))
+    x_hat0 = np.array([0.01, -0.1, 0.02, 0.3, -0.01, 0.5, 0.015, -0.4])
+    y, u, dt = np.array([0.012, 0.018, -0.008, 0.02]), np.array([300.0, -150.0]), 5e-3
+    ekf = HalfCarEKF(settings)
+    ekf.reset(x_hat0)
+    ekf.step(y, u, dt)
+    z = np.concatenate([x_hat0, [0.0, 0.0]])
+    P = np.diag(np.square(settings.initial_std))
+    p, qc = settings.params.to_array(), settings.process_intensity()
+    scratch = [np.empty((10, 10)) for _ in range(3)]
+    for _ in range(2):
+        _predict(z, P, u, dt / 2, p, qc, *scratch)
+    _update(z, P, y, np.square(settings.meas_std), np.empty((4, 4)), np.empty((4, 10)),
+            np.empty((10, 10)))
+    np.testing.assert_array_equal(ekf.x_hat[0], z[:8])
+    np.testing.assert_array_equal(ekf.road_hat[0], z[8:])
+    np.testing.assert_array_equal(ekf.P[0], P)
+
+
+def test_road_intensity_is_the_iso8608_slope_spectrum():
+    """q = 2π² n0² v G_d(n0): the height rate of a waviness-2 road at speed v is white with
+    one-sided PSD v (2π n0)² G_d(n0), i.e. two-sided intensity half of it."""
+    for gd, v in ((256e-6, 20.0), (1024e-6, 7.5)):
+        s = EKFSettings(road_gd_n0=gd, speed=v)
+        assert s.road_intensity == pytest.approx(v * (2 * np.pi * 0.1) ** 2 * gd / 2, rel=1e-14)

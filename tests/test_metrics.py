@@ -1,3 +1,5 @@
+"""Ride metrics against ISO 2631-1 (the Wk weighting: its table and its Annex A formulas),
+RMS, peak and the dynamic tire load ratio against their definitions."""
 
 import numpy as np
 import pytest
@@ -137,3 +139,28 @@ def test_bad_inputs():
         dynamic_tire_load_ratio(np.ones(3), 0.0)
     with pytest.raises(ValueError, match="static_load"):
         dynamic_tire_load_ratio(np.ones(3), np.nan)
+
+
+def _wk_analog(f: np.ndarray) -> np.ndarray:
+    """|Wk(j2πf)| of ISO 2631-1:1997 Annex A: band limits H_h, H_l, the acceleration–velocity
+    transition H_t and the upward step H_s, with the standard's constants for Wk."""
+    p = 2j * np.pi * f
+    w1, w2, w3, w4, w5, w6 = (2 * np.pi * v for v in (0.4, 100.0, 12.5, 12.5, 2.37, 3.35))
+    q1 = q2 = 1 / np.sqrt(2)
+    q4, q5, q6 = 0.63, 0.91, 0.91
+    h_h = 1 / (1 + w1 / (q1 * p) + (w1 / p) ** 2)
+    h_l = 1 / (1 + p / (q2 * w2) + (p / w2) ** 2)
+    h_t = (1 + p / w3) / (1 + p / (q4 * w4) + (p / w4) ** 2)
+    h_s = (1 + p / (q5 * w5) + (p / w5) ** 2) / (1 + p / (q6 * w6) + (p / w6) ** 2) \
+        * (w5 / w6) ** 2
+    return np.abs(h_h * h_l * h_t * h_s)
+
+
+@pytest.mark.parametrize("fs", [200.0, 1000.0])
+def test_wk_filter_is_the_bilinear_image_of_annex_a(fs):
+    """The bilinear transform without pre-warping maps the analogue frequency
+    f_a = (fs/π) tan(π f/fs) to f: the digital gain at f equals |Wk(j2πf_a)| exactly."""
+    f = np.geomspace(0.05, 0.45 * fs, 60)
+    _, h = signal.sosfreqz(iso2631_wk_filter(fs), worN=f, fs=fs)
+    f_a = fs / np.pi * np.tan(np.pi * f / fs)
+    np.testing.assert_allclose(np.abs(h), _wk_analog(f_a), rtol=1e-8)

@@ -188,8 +188,9 @@ def test_stable_step_keeps_rk4_stable_on_the_linearised_error(kid, k):
     """With g = κ'(0), ẽ = [ẽ1, ẽ2] obeys ẽ˙ = [[−L1 g, 1], [−L2 g, 0]] ẽ near 0; RK4's
     amplification |R(λ dt)| must stay ≤ 1 at dt = stable_step(), and exceed 1 at 2× it
     for the stiff terms (so the step is not needlessly small)."""
-    cfg = example2_observer().replace(kappa=kid, k=k, mu=1.0, k_o=1000.0, eps0=0.1)
-    g = cfg.corrective_slope()
+    design = dict(mu=1.0, k_o=1000.0, eps0=0.1, p=0.5)
+    cfg = example2_observer().replace(kappa=kid, k=k, **design)
+    g = _central_slope(kid, design)  # κ'(0) of κ itself, not the table's slope
     L1, L2 = gain_vector(2, k)
     lam = np.linalg.eigvals(np.array([[-L1 * g, 1.0], [-L2 * g, 0.0]]))
 
@@ -206,3 +207,66 @@ def test_stable_step_keeps_rk4_stable_on_the_linearised_error(kid, k):
 @pytest.mark.parametrize("kid", ["T1.2", "T1.8", "T2.1", "T2.7"])
 def test_non_smooth_terms_have_no_stable_step(kid):
     assert example2_observer().replace(kappa=kid).stable_step() == np.inf
+
+
+# ---------------------------------------------------------------------------------------------
+# Slopes κ'(0) and the implicit stage, from the definitions of Tables 1–2
+
+SMOOTH = [kid for kid, v in KAPPAS.items() if v.kind != "sliding, non-smooth"]
+# Designs with no coincidences (μ/ε₀ ≠ με₀, μk_o ≠ k_o, …).
+DESIGNS = [dict(mu=0.7, k_o=13.0, eps0=0.2, p=1.0), dict(mu=3.0, k_o=1000.0, eps0=0.05, p=2.0)]
+
+
+def _central_slope(kid: str, design: dict, at: float = 0.0) -> float:
+    """(κ(e + δ) − κ(e − δ)) / 2δ with δ far below every scale of κ (1/k_o, ε₀, 1)."""
+    d = 1e-7 * min(1.0 / design["k_o"], design["eps0"], 1.0)
+    lo, hi = kappa(kid, np.array([at - d, at + d]), **design)
+    return (hi - lo) / (2 * d)
+
+
+@pytest.mark.parametrize("design", DESIGNS)
+@pytest.mark.parametrize("kid", SMOOTH + ["T1.8"])
+def test_slope_at_zero_is_the_derivative_of_kappa(kid, design):
+    """KappaVariant.slope = κ'(0), compared with a central difference of κ itself (T1.8 with
+    p ≥ 1 is smooth at 0: slope 1 + μ for p = 1, 1 for p > 1)."""
+    slope = KAPPAS[kid].slope(**design)
+    assert np.isfinite(slope)
+    assert slope == pytest.approx(_central_slope(kid, design), rel=1e-5)
+    cfg = _config(kappa=kid, **design)
+    assert cfg.corrective_slope() == pytest.approx(_central_slope(kid, design), rel=1e-5)
+
+
+@pytest.mark.parametrize("kid", ["T1.2", "T1.8", "T2.1", "T2.7"])
+def test_non_smooth_slopes_are_infinite_and_kappa_is_steep_at_zero(kid):
+    """sign and |e|^p with p < 1: the difference quotient at 0 grows without bound."""
+    design = dict(mu=0.7, k_o=13.0, eps0=0.2, p=0.5)
+    assert KAPPAS[kid].slope(**design) == np.inf
+    q = [kappa(kid, np.array([d]), **design)[0] / d for d in (1e-4, 1e-8)]
+    assert q[1] > 50 * q[0] > 0
+
+
+@pytest.mark.parametrize("kid", SMOOTH)
+@pytest.mark.parametrize("k", [2.0, 15.0])
+def test_stable_step_is_two_over_first_gain_times_slope(kid, k):
+    """§7: stable_step = 2 / (L₁ κ'(0)), L₁ = n k the first gain, κ'(0) by differences."""
+    design = dict(mu=0.7, k_o=1000.0, eps0=0.1, p=0.5)
+    cfg = example2_observer().replace(kappa=kid, k=k, **design)
+    L1 = gain_vector(2, k)[0]
+    assert L1 == pytest.approx(2 * k)
+    assert cfg.stable_step() == pytest.approx(2.0 / (L1 * _central_slope(kid, design)),
+                                              rel=1e-5)
+
+
+@pytest.mark.parametrize("kid", [k for k in SMOOTH if KAPPAS[k].term != "none"])
+def test_newton_derivative_of_each_shape_is_the_derivative_of_kappa(kid):
+    """The g'(z) the implicit solve's Newton iteration uses is dκ/de (up to base) at z > 0."""
+    from afo_gym.observer import _shape
+
+    v = KAPPAS[kid]
+    design = dict(mu=0.7, k_o=13.0, eps0=0.2, p=1.7)
+    for z in (1e-3, 0.05, 0.4, 0.9, 1.6):
+        g, dg = _shape(v.term_code, z, design["k_o"], design["eps0"], v.exponent_for(1.7))
+        assert g == pytest.approx((kappa(kid, np.array([z]), **design)[0] - v.base * z)
+                                  / design["mu"], rel=1e-12)
+        assert v.base + design["mu"] * dg == pytest.approx(_central_slope(kid, design, z),
+                                                           rel=1e-5, abs=1e-6)

@@ -199,3 +199,25 @@ def test_make_road_errors():
         make_road("flat", amplitude=0.1)
     with pytest.raises(TypeError, match="spec"):
         make_road(3)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("waviness", [1.0, 2.0, 2.5])
+def test_each_wave_carries_the_psd_of_its_bin(waviness):
+    """n_k uniform in the k-th of n_waves log-spaced bins of [n_min, n_max], φ_k uniform in
+    [0, 2π), a_k²/2 (the variance of a_k cos(·)) = ∫ G_d over bin k (the ISO 8608 bin power)."""
+    road = ISO8608Road(road_class="D", waviness=waviness, n_waves=40)
+    freq, amp, phase = road._waves(np.random.default_rng(4))
+    edges = np.geomspace(road.n_min, road.n_max, road.n_waves + 1)
+    assert np.all((edges[:-1] <= freq) & (freq < edges[1:]))
+    assert np.all((0.0 <= phase) & (phase < 2 * np.pi))
+    bins = np.array([integrate.quad(road.psd, lo, hi, epsrel=1e-13)[0]
+                     for lo, hi in zip(edges[:-1], edges[1:], strict=True)])
+    np.testing.assert_allclose(amp**2 / 2, bins, rtol=1e-10)
+
+
+def test_bump_height_and_timing():
+    """2·l_r at the middle of each bump (t = 0.625 s front, 3.125 s rear), 0 at the ends and
+    outside; l_r = 0.05 m by default (the project's choice, docs/model.md §6)."""
+    z = BumpRoad().sample(np.array([0.49, 0.5, 0.625, 0.75, 0.76, 2.99, 3.0, 3.125, 3.25, 3.3]))
+    np.testing.assert_allclose(z[:, 0], [0, 0, 0.1, 0, 0, 0, 0, 0, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(z[:, 1], [0, 0, 0, 0, 0, 0, 0, 0.1, 0, 0], atol=1e-15)
