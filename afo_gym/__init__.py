@@ -1,12 +1,15 @@
 """afo-gym: Gymnasium envs of uncertain nonlinear plants seen through an adaptive fuzzy observer.
 
 Importing the package registers ``AFO-MassSpringDamper-v0``, ``AFO-HalfCar-v0`` and
-``AFO-Plant-v0`` (any registered plant, ``plant=`` its name or spec);
+``AFO-Plant-v0`` (any registered plant, ``plant=`` its name or spec), and three stock envs
+behind the observer, ``AFO-Pendulum-v0``, ``AFO-MountainCarContinuous-v0`` and
+``AFO-InvertedPendulum-v0`` (:mod:`afo_gym.wrappers`);
 ``gym.make("afo_gym:AFO-HalfCar-v0")`` works without a prior import.
 """
 
 from importlib.metadata import version as _version
 
+from afo_gym import _cache  # noqa: F401  (first: cache stamps that span the package's files)
 from afo_gym.control import Controller, ControllerSpec, register_controller
 from afo_gym.envs.registration import register_env
 from afo_gym.fuzzy import FuzzyGrid, Gaussian, Sigmoid, SmoothPartition, TriangularPartition
@@ -26,3 +29,7 @@ __all__ = [
 register_env("AFO-MassSpringDamper-v0", "afo_gym.envs.mass_spring_damper:MassSpringDamperEnv")
 register_env("AFO-HalfCar-v0", "afo_gym.envs.half_car:HalfCarEnv")
 register_env("AFO-Plant-v0", "afo_gym.envs.plant:PlantEnv")
+
+# AFO-Pendulum-v0, AFO-MountainCarContinuous-v0, AFO-InvertedPendulum-v0: stock envs behind the
+# observer (registered by importing the module; last, it builds on the rest of the package).
+from afo_gym.wrappers import tasks as _wrapped_tasks  # noqa: E402, F401

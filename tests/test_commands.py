@@ -25,7 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 #: Command → the script of a checkout that is its shim.
 COMMANDS = {"reproduce": "reproduce_paper", "train": "train_sb3", "evaluate": "evaluate",
             "benchmark": "benchmark", "bench-core": "bench_core", "bench-envs": "bench_envs",
-            "learning-curves": "plot_learning_curves"}
+            "learning-curves": "plot_learning_curves", "bench-imex": "bench_imex",
+            "soak": "soak", "tune": "tune_observer", "wrapped": "wrapped"}
 
 
 def module(command: str):
@@ -71,7 +72,7 @@ def test_unknown_command_and_bad_arguments_are_named(capsys):
     assert cli.main(["os.path"]) == 2
     with pytest.raises(SystemExit) as done:
         cli.main(["bench-core", "--steps", "0"])
-    assert done.value.code == 2 and "--steps must be >= 1" in capsys.readouterr().err
+    assert done.value.code == 2 and "--steps and --rounds must be >= 1" in capsys.readouterr().err
 
 
 def test_sb3_commands_name_the_missing_extra(monkeypatch):
