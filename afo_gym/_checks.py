@@ -1,10 +1,34 @@
-"""Argument checks shared by every layer: a bad value fails early, with its name."""
+"""Argument checks shared by every layer: a bad value fails early, with its name.
+
+Every bad setting raises ``ValueError`` naming it; an unknown keyword argument raises
+:class:`UnexpectedKeywordError`, which is also a ``TypeError`` with Python's own wording
+(``"X() got an unexpected keyword argument 'name'"``), so libraries that probe optional
+keyword arguments (torchrl's ``GymEnv`` tries ``frameskip``) recognise it.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
+
+
+class UnexpectedKeywordError(TypeError, ValueError):
+    """An unknown keyword argument: a TypeError (what Python raises, what libraries that probe
+    keyword arguments expect) and a ValueError (what every other bad setting here raises)."""
+
+
+def check_keywords(owner: str, kwargs: Iterable[str], valid: Iterable[str]) -> None:
+    """Raise :class:`UnexpectedKeywordError` in Python's words if a name of ``kwargs`` is
+    not ``valid`` (the first one as Python names it, then any others, then the valid
+    names)."""
+    valid = set(valid)
+    bad = [name for name in kwargs if name not in valid]
+    if bad:
+        more = f" (and {', '.join(map(repr, bad[1:]))})" if len(bad) > 1 else ""
+        raise UnexpectedKeywordError(f"{owner}() got an unexpected keyword argument "
+                                     f"{bad[0]!r}{more}; valid: {sorted(valid)}")
 
 
 def check_number(name: str, value: Any, lo: float | None = None, hi: float | None = None,
@@ -22,9 +46,25 @@ def check_number(name: str, value: Any, lo: float | None = None, hi: float | Non
     return v
 
 
+def check_int(name: str, value: Any, lo: int | None = None) -> int:
+    """``value`` as an int (Python or numpy integer, not bool) >= ``lo``; else ValueError."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if lo is not None and value < lo:
+        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
+    return int(value)
+
+
+def check_bool(name: str, value: Any) -> bool:
+    """``value`` as a bool (Python or numpy); else ValueError."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be a bool, got {value!r}")
+    return bool(value)
+
+
 def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
     """``value`` if it is one of ``choices``; else ValueError naming ``name``."""
-    if value not in choices:
+    if not isinstance(value, str) or value not in choices:
         raise ValueError(f"{name} must be one of {choices}, got {value!r}")
     return value
 
