@@ -7,9 +7,17 @@ behind the observer, ``AFO-Pendulum-v0``, ``AFO-MountainCarContinuous-v0`` and
 ``gym.make("afo_gym:AFO-HalfCar-v0")`` works without a prior import.
 """
 
+import os as _os
 from importlib.metadata import version as _version
 
+# numba's OpenMP threads wait passively between parallel calls unless the user says otherwise:
+# spinning threads starve the working one whenever the cores are shared (measured: the vector
+# env at N = 256 ran 4x slower on 2 threads than on 1; BENCHMARKS.md).  Read by libgomp when
+# numba first launches a parallel kernel, so it must be set before that.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 from afo_gym import _cache  # noqa: F401  (first: cache stamps that span the package's files)
+from afo_gym._checks import UnexpectedKeywordError
 from afo_gym.control import Controller, ControllerSpec, register_controller
 from afo_gym.envs.registration import register_env
 from afo_gym.fuzzy import FuzzyGrid, Gaussian, Sigmoid, SmoothPartition, TriangularPartition
@@ -22,8 +30,8 @@ __version__ = _version("afo-gym")  # defined in pyproject.toml only
 __all__ = [
     "KAPPAS", "KAPPA_ALIASES", "PLANTS", "Controller", "ControllerSpec", "FuzzyGrid",
     "Gaussian", "ObserverConfig", "PlantSpec", "Sigmoid", "Simulator", "SmoothPartition",
-    "Status", "TriangularPartition", "kappa", "register_controller", "register_env",
-    "register_plant",
+    "Status", "TriangularPartition", "UnexpectedKeywordError", "kappa", "register_controller",
+    "register_env", "register_plant",
 ]
 
 register_env("AFO-MassSpringDamper-v0", "afo_gym.envs.mass_spring_damper:MassSpringDamperEnv")

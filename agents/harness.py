@@ -47,8 +47,10 @@ from agents.estimators import EKFController
 
 ControllerFactory = Callable[[Any], Any]
 
-_ROAD = dict(road="bump", noise_std=0.0, sprung_mass_scale=1.0, init_state_std=0.0)
-#: Half-car evaluation scenarios: env keyword arguments that fix road, noise and load.
+_ROAD = dict(road="bump", paper_episode=True, noise_std=0.0, sprung_mass_scale=1.0,
+             init_state_std=0.0)
+#: Half-car evaluation scenarios: env keyword arguments that fix road, noise and load
+#: (``paper_episode=True``: the paper's bump, not one drawn per episode).
 SCENARIOS: dict[str, dict[str, Any]] = {
     "bump": _ROAD,
     "bump_noise": {**_ROAD, "noise_std": 1e-3},
@@ -159,7 +161,7 @@ def episode_metrics(record: Record) -> dict[str, Any]:
                            "duration": record.length * record.control_period,
                            "terminated": record.terminated,
                            "diverged": bool(sig["observer_diverged"].any()),
-                           "return": float(np.sum(sig["reward"]))}
+                           "return": float(np.sum(sig["reward_total"]))}
     end = _finite_prefix(sig)
     task = record.task
     names = task.plant.state_names

@@ -206,8 +206,12 @@ def test_iso_road_is_seeded_and_stays_in_bounds():
     roads_a = np.array([i["road"] for i in infos_a[:200]])
     roads_c = np.array([i["road"] for i in infos_c])
     assert np.abs(roads_a - roads_c).max() > 1e-3
+    # The estimate itself (x + (x̂ − x), before the observation's clipping) stayed inside
+    # the bounds, so every observation is x̂ unclipped.
     high = env.observation_space.high
-    assert np.all(np.abs(obs_a) < high)
+    x_hat = np.array([i["state"] + i["estimation_error"] for i in infos_a])
+    assert np.all(np.abs(x_hat) < high)
+    np.testing.assert_allclose(obs_a[1:], x_hat.astype(np.float32), rtol=1e-6, atol=1e-9)
 
 
 def test_backstepping_on_estimate_beats_passive_and_loses_to_true_state():

@@ -29,8 +29,8 @@ def manual_rollout(env_id: str, kwargs: dict, seed: int, steps: int, controller)
     env = gym.make(env_id, max_episode_steps=steps, **kwargs)
     obs, _ = env.reset(seed=seed)
     keys = ("state", "heave_acc", "suspension_travel", "tire_deflection", "force",
-            "estimation_error", "reward") if env_id == HC else ("state", "reference", "force",
-                                                                 "estimation_error", "reward")
+            "estimation_error", "reward_total") if env_id == HC else (
+        "state", "reference", "force", "estimation_error", "reward_total")
     out: dict[str, list] = {k: [] for k in keys}
     done = False
     while not done:
@@ -50,7 +50,7 @@ def test_metrics_equal_hand_computations_on_a_short_episode():
     m = evaluate(HC, ISO, backstepping, [seed], max_episode_steps=steps)[0]
     p, dt = env.unwrapped.nominal_params, 0.005
     assert m["length"] == steps and not m["terminated"] and not m["diverged"]
-    assert m["return"] == pytest.approx(np.sum(ref["reward"]), rel=1e-12)
+    assert m["return"] == pytest.approx(np.sum(ref["reward_total"]), rel=1e-12)
     acc = ref["heave_acc"]
     assert m["rms_heave_acc"] == pytest.approx(np.sqrt(np.mean(acc**2)), rel=1e-12)
     assert m["peak_heave_acc"] == pytest.approx(np.abs(acc).max(), rel=1e-12)
@@ -80,7 +80,7 @@ def test_mass_spring_damper_metrics():
     e = ref["state"][:, 0] - ref["reference"][:, 0]
     assert m["rms_regulation_error"] == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-12)
     assert m["control_effort"] == 0.0
-    assert m["return"] == pytest.approx(np.sum(ref["reward"]), rel=1e-12)
+    assert m["return"] == pytest.approx(np.sum(ref["reward_total"]), rel=1e-12)
     assert m["est_err_x2"] == pytest.approx(np.sqrt(np.mean(ref["estimation_error"][:, 1] ** 2)))
 
 
@@ -94,7 +94,7 @@ def test_vector_evaluation_equals_single_env_evaluation():
 
 
 def test_ekf_controller_error_is_bounded_and_far_below_the_initial_error():
-    kw = dict(observe="measurement", init_state_std=2.0)
+    kw = dict(observe="measurement", init_state_std=2.0, paper_episode=True)
     rec = rollout(HC, kw, with_ekf(backstepping), [0])[0]
     assert rec.length == 1000 and not rec.terminated
     err = np.abs(rec.signals["estimation_error"]) / HALF_CAR_SCALES

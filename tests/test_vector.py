@@ -66,7 +66,16 @@ def test_same_step_autoreset_reports_final_obs():
     obs, _, term, trunc, info = venv.step(np.full((2, 2), 0.5))
     assert trunc.all() and not term.any()
     assert info["_final_obs"].all()
-    assert np.abs(info["final_obs"]).max() > 0  # the last state of the finished episode
+    # final_obs is the observation of the finished episode's last step: what a single env
+    # seeded alike gives after the same five actions.
+    for i in range(2):
+        env = gym.make("AFO-HalfCar-v0", max_episode_steps=5)
+        env.reset(seed=i)
+        for _ in range(4):
+            env.step(np.zeros(2))
+        last = env.step(np.full(2, 0.5))[0]
+        np.testing.assert_array_equal(info["final_obs"][i], last)
+        assert np.abs(last).max() > 0
     np.testing.assert_array_equal(obs, np.zeros((2, 8), np.float32))  # fresh episodes
 
 

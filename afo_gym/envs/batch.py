@@ -17,16 +17,33 @@ with t the time at the end of the control period, x the true state, u the applie
 the exogenous input now, p the plant's parameters, action the clipped normalised action, tp
 the task's parameter vector (:attr:`Task.params`); it writes the reference state ``ref``
 (observations are x̂ − ref; zeros for regulation) and the task's columns ``out`` (its
-``columns``, which hold "reward" and "envelope", 1.0 where the plant left its envelope).
+``columns``, which hold "reward_total" and "envelope", 1.0 where the plant left its
+envelope).
+
+Guarantees of every step, documented in each env: ``info`` and the reward are finite (a value
+that overflows is saturated at ±:data:`INFO_LIMIT` and ends the episode as if the plant had
+left its envelope); the termination penalty is charged once, on the step that ends the
+episode: an episode stepped on after it terminated (no reset) keeps ``terminated`` True, and
+its reward is its terms alone (``reward_termination`` 0); a rejected step (a non-finite,
+complex or non-numeric action, a wrong shape) changes nothing, random draws included.
+:meth:`EpisodeBatch.evaluate` fills the same table at the current state without stepping
+(what ``reset`` returns as ``info``: the reward terms 0, the force 0).
+
+Sizes are bounded before anything is allocated: at most :data:`MAX_SUBSTEPS` integration
+steps per control period (:func:`resolve_step`), :data:`MAX_TABLE_POINTS` rows of an
+element's exogenous-input table and :data:`MAX_BATCH_BYTES` for a batch's tables and
+observer state (:func:`check_batch_size`); beyond, a ``ValueError`` says why and what to
+change.
 """
 
 from __future__ import annotations
 
+import functools
 import operator
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import numba
 import numpy as np
@@ -35,7 +52,7 @@ from numba import njit, prange
 from numba.extending import overload
 
 from afo_gym import plugins
-from afo_gym._checks import check_choice, check_number
+from afo_gym._checks import check_choice, check_keywords, check_number
 from afo_gym.control import Controller
 from afo_gym.integrators import METHODS
 from afo_gym.observer import ObserverConfig
@@ -46,15 +63,45 @@ OBSERVE_MODES = ("estimate", "measurement", "true")
 # Kinds of ``info`` entries: arrays, and scalars (float, int or bool).
 _VEC, _FLOAT, _INT, _BOOL = range(4)
 _HOLD = Controller.hold()
+#: dtype kinds an action may have (float, signed and unsigned int): no bool, complex, str.
+REAL_KINDS = "fiu"
+#: A value of ``info`` or a reward that would overflow is saturated at ± this.
+INFO_LIMIT = 1e300
+#: Upper bounds of the common settings (module docstring of each env): force scale (N),
+#: noise (units of y), initial-state spread (multiples of the env's scales), weights and
+#: penalties, the observer's gains and PI constants, the control period (s).
+MAX_FORCE, MAX_NOISE_STD, MAX_INIT_STATE_STD, MAX_WEIGHT = 1e7, 1e3, 100.0, 1e6
+MIN_OBSERVER_SETTING, MAX_OBSERVER_SETTING, MAX_CONTROL_PERIOD = 1e-12, 1e9, 1.0
+
+_S = TypeVar("_S")
 
 
-@dataclass(frozen=True)
+def settings_dataclass(cls: type[_S]) -> type[_S]:
+    """``@dataclass(frozen=True)`` whose constructor rejects an unknown keyword with
+    :class:`~afo_gym._checks.UnexpectedKeywordError` (a TypeError and a ValueError)."""
+    cls = dataclass(frozen=True)(cls)
+    init, names, owner = cls.__init__, [f.name for f in fields(cls)], cls.__name__
+
+    @functools.wraps(init)
+    def __init__(self: Any, *args: Any, **kwargs: Any) -> None:
+        check_keywords(owner, kwargs, names)
+        init(self, *args, **kwargs)
+
+    cls.__init__ = __init__  # type: ignore[method-assign]
+    return cls
+
+
+@settings_dataclass
 class EnvSettings:
     """Keyword arguments every env takes: observation, timing, force scale, noise, observer.
 
     The observer's design settings default to None: the plant's own design (the paper's),
     defined in one place, the plant's ``default_observer``.  Each env's settings subclass
-    this, override the defaults that differ and add its own.
+    this, override the defaults that differ and add its own.  Ranges: ``control_period``
+    in (0, 1] s, ``max_force`` in (0, 1e7], ``noise_std`` in [0, 1e3],
+    ``init_state_std`` in [0, 100], ``termination_penalty`` in [0, 1e6], the observer's
+    ``k``, ``mu``, ``k_o``, ``eps0``, ``p``, ``c1``, ``c2``, ``sigma`` in [1e-12, 1e9] (a
+    smaller ε₀, μ or k_o would underflow inside the corrective term's solve; k > 1).
     """
 
     observe: str = "estimate"
@@ -80,15 +127,24 @@ class EnvSettings:
         check_choice("observe", self.observe, OBSERVE_MODES)
         if self.method is not None:
             check_choice("method", self.method, tuple(METHODS))
-        period = check_number("control_period", self.control_period, 0.0)
+        period = check_number("control_period", self.control_period, 0.0, MAX_CONTROL_PERIOD)
         if self.dt is not None:
             dt = check_number("dt", self.dt, 0.0, period)
             if abs(period / dt - round(period / dt)) > 1e-9:
                 raise ValueError(f"control_period ({period}) must be a whole number of dt "
                                  f"({dt})")
-        check_number("max_force", self.max_force, 0.0)
-        for name in ("noise_std", "init_state_std", "termination_penalty"):
-            check_number(name, getattr(self, name), 0.0, strict=False)
+        check_number("max_force", self.max_force, 0.0, MAX_FORCE)
+        for name, high in (("noise_std", MAX_NOISE_STD), ("init_state_std", MAX_INIT_STATE_STD),
+                           ("termination_penalty", MAX_WEIGHT)):
+            check_number(name, getattr(self, name), 0.0, high, strict=False)
+        for name in ("k", "mu", "k_o", "eps0", "p", "c1", "c2", "sigma"):
+            value = getattr(self, name, None)
+            if value is not None:  # the rest (k > 1): ObserverConfig
+                check_number(name, value, MIN_OBSERVER_SETTING, MAX_OBSERVER_SETTING,
+                             strict=False)
+        if not (self.kappa is None or isinstance(self.kappa, str)):
+            raise ValueError(f"kappa must be a corrective term's id or alias (a str), got "
+                             f"{self.kappa!r}")
 
     def observer_kwargs(self) -> dict[str, Any]:
         """The observer design settings given (not None) among these (validated by
@@ -100,6 +156,11 @@ class EnvSettings:
 
 #: The most integration steps an env takes per control period (beyond: a clear error).
 MAX_SUBSTEPS = 1000
+#: The most rows of one element's exogenous-input (road) table: 2 per integration step of
+#: an episode, + 3 (beyond: a clear error; 64 MiB per element for the half-car's 2 inputs).
+MAX_TABLE_POINTS = 2 ** 22
+#: The most bytes of a batch's exogenous-input tables and observer state (θ's rules) together.
+MAX_BATCH_BYTES = 2 ** 32
 
 
 def resolve_step(settings: Any, observer: ObserverConfig, default_dt: float
@@ -123,18 +184,52 @@ def resolve_step(settings: Any, observer: ObserverConfig, default_dt: float
         dt = min(dt, observer.stable_step(method))
     substeps = max(1, int(np.ceil(period / dt - 1e-9)))
     if substeps > MAX_SUBSTEPS:
-        raise ValueError(f"the observer needs a step of {dt:.3g} s with method={method!r}: "
-                         f"{substeps} steps per control period of {period:g} s, more than "
-                         f"{MAX_SUBSTEPS}; lower k (or κ's slope), or use method='imex'")
+        cause = "dt" if settings.dt is not None else (
+            "the observer (its stable step)" if method == "imex" or settings.method
+            else "κ's slope")
+        fix = "a larger dt or a shorter control_period" if settings.dt is not None else (
+            "lower k" if method == "imex" else "lower k (or κ's slope), or method='imex'")
+        raise ValueError(f"{cause} needs a step of {dt:.3g} s with method={method!r}: "
+                         f"{substeps:.3g} steps per control period of {period:g} s, more "
+                         f"than MAX_SUBSTEPS = {MAX_SUBSTEPS}; use {fix}")
     return method, period / substeps, substeps
 
 
+def check_batch_size(task: Task, n: int, horizon: int) -> None:
+    """Raise ``ValueError`` (why, and what to change) if ``n`` episodes of ``horizon`` control
+    steps of ``task`` need more than :data:`MAX_TABLE_POINTS` rows of exogenous input per
+    element or :data:`MAX_BATCH_BYTES` in all."""
+    nw = task.plant.n_exogenous
+    points = task.table_points(horizon) if nw else 1
+    if points > MAX_TABLE_POINTS:
+        raise ValueError(
+            f"an episode of {horizon} control steps × {task.substeps} integration steps needs "
+            f"{points:.3g} rows of exogenous input (2 per step + 3) per element, more than "
+            f"MAX_TABLE_POINTS = {MAX_TABLE_POINTS}; use a longer control_period or dt (fewer "
+            f"steps), a lower k, or a shorter episode (max_episode_steps)")
+    obs = task.observer
+    lanes = -(-obs.n_subsystems // 4) * 4
+    per = 8 * (points * nw + lanes * (obs.grid.n_rules + obs.grid.n_active))
+    if n * per > MAX_BATCH_BYTES:
+        raise ValueError(
+            f"{n} elements need {n * per / 2 ** 30:.3g} GiB ({per / 2 ** 20:.3g} MiB each: "
+            f"{points} rows of exogenous input, θ on {obs.grid.n_rules} rules), more than "
+            f"MAX_BATCH_BYTES = {MAX_BATCH_BYTES / 2 ** 30:g} GiB; use fewer elements "
+            f"(num_envs), fewer steps per episode or fewer rules")
+
+
+#: The range of a plant-mismatch factor (a mass scale).
+SCALE_RANGE = (0.1, 10.0)
+
+
 def scale_range(name: str, value: Any) -> tuple[float, float]:
-    """A plant-mismatch factor given as a number or a (lo, hi) range, validated."""
-    pair = value if isinstance(value, (tuple, list)) else (value, value)
+    """A plant-mismatch factor given as a number or a (lo, hi) range in [0.1, 10],
+    validated."""
+    pair = tuple(value) if isinstance(value, (tuple, list, np.ndarray)) else (value, value)
     if len(pair) != 2:
         raise ValueError(f"{name} must be a number or (lo, hi), got {value!r}")
-    lo, hi = (check_number(name, v, 0.0) for v in pair)
+    lo, hi = (check_number(name, v, SCALE_RANGE[0], SCALE_RANGE[1], strict=False)
+              for v in pair)
     if lo > hi:
         raise ValueError(f"{name} must have lo <= hi, got {value!r}")
     return lo, hi
@@ -146,12 +241,10 @@ def draw_scale(rng: np.random.Generator, name: str, value: Any) -> float:
     return lo if lo == hi else float(rng.uniform(lo, hi))
 
 
-def settings_from_kwargs(cls: type, kwargs: dict[str, Any]) -> Any:
-    """Build the frozen settings dataclass ``cls``; unknown names raise ValueError."""
-    names = {f.name for f in fields(cls)}
-    bad = sorted(set(kwargs) - names)
-    if bad:
-        raise ValueError(f"unknown keyword argument(s) {bad}; valid: {sorted(names)}")
+def settings_from_kwargs(cls: type, kwargs: dict[str, Any], owner: str | None = None) -> Any:
+    """Build the frozen settings dataclass ``cls``; an unknown name raises
+    :class:`~afo_gym._checks.UnexpectedKeywordError` naming ``owner`` (default: ``cls``)."""
+    check_keywords(owner or cls.__name__, kwargs, [f.name for f in fields(cls)])
     return cls(**kwargs)
 
 
@@ -188,7 +281,7 @@ class Task(ABC):
     """
 
     kernel: ClassVar[Callable[..., None]]
-    #: Named columns of the kernel's output: name → (start, stop); "reward" and "envelope".
+    #: Named columns of the kernel's output: name → (start, stop); "reward_total" and "envelope".
     columns: ClassVar[dict[str, tuple[int, int]]]
     tag: ClassVar[plugins.Tag]
 
@@ -217,6 +310,11 @@ class Task(ABC):
     def sample_episode(self, rng: np.random.Generator, horizon: int) -> Episode:
         """Initial conditions, exogenous input table and true plant parameters."""
 
+    def table_points(self, horizon: int) -> int:
+        """Rows of the exogenous-input table of an episode of ``horizon`` control steps (on
+        the dt/2 grid: 2 per integration step, + 3); 1 for a constant input."""
+        return 2 * horizon * self.substeps + 3
+
     def reference(self, t: np.ndarray) -> np.ndarray:
         """The reference state at times ``t`` (n,), (n, n_states): zeros (regulation)."""
         return np.zeros((len(t), self.plant.n_states))
@@ -227,7 +325,7 @@ class Task(ABC):
 
     #: What the evaluation harness records per step (``info`` keys) and reports.
     metric_signals: ClassVar[tuple[str, ...]] = ("state", "force", "estimation_error",
-                                                 "observer_diverged", "reward")
+                                                 "observer_diverged", "reward_total")
 
     @property
     def error_scales(self) -> np.ndarray:
@@ -285,6 +383,7 @@ class EpisodeBatch:
         # max_episode_steps draws the same roads as single envs (Gymnasium 1.x does not tell
         # an env made by gym.make its TimeLimit; a single env assumes the default).
         self._road_horizon = max(self.horizon, task.default_horizon)
+        check_batch_size(task, self.n, self._road_horizon)
         self.sim = Simulator(task.plant, task.observer, self.n, task.dt, task.method)
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         nx, ny, nu = task.plant.n_states, task.n_outputs, task.plant.n_inputs
@@ -292,10 +391,16 @@ class EpisodeBatch:
         self.clip_count = np.zeros(self.n, np.int64)
         self.measurement = np.zeros((self.n, ny))
         self.reference = np.zeros((self.n, nx))
+        #: Whether each element's episode has terminated (until its next reset).
+        self.ended = np.zeros(self.n, bool)
+        #: Whether each element has been reset at least once (stepping needs it).
+        self.started = np.zeros(self.n, bool)
         self._force = np.zeros((self.n, nu))
         self._clipped = np.zeros((self.n, nu))
         self._noise = np.zeros((task.substeps, self.n, ny))
         self._all = np.ones(self.n, bool)
+        self._none = np.zeros(self.n, bool)
+        self._zero_action = np.zeros((self.n, nu))
         self._stats = (np.zeros(self.n), np.zeros((self.n, task.observer.n_subsystems)))
         # Scratch of the step kernel: no records, the exogenous input per thread.
         self._scratch = (np.zeros((0, self.n, 0)),
@@ -313,17 +418,20 @@ class EpisodeBatch:
         self._layout += [(name, c + lo, c + hi, _VEC if hi > lo + 1 else _FLOAT)
                          for name, (lo, hi) in task.columns.items() if name != "envelope"]
         self._width = c + max(hi for _, hi in task.columns.values())
+        # The reward columns (terms, total, termination): 0 in a table of no step.
+        self._reward_cols = np.array([j for name, lo, hi, _ in self._layout
+                                      if name.startswith("reward") for j in range(lo, hi)])
         # What _step_range reads besides the simulator: the task's constants, the episode's.
         self._task_args = (task.params, np.asarray(task.max_force, dtype=float),
                            np.asarray(task.state_high, dtype=float),
                            np.asarray(task.obs_high, dtype=float),
-                           np.array([c, c + task.columns["reward"][0],
+                           np.array([c, c + task.columns["reward_total"][0],
                                      c + task.columns["envelope"][0],
                                      OBSERVE_MODES.index(task.observe), self.horizon],
                                     np.int64),
                            float(task.termination_penalty))
         self._episode = (self.steps, self.clip_count, self.measurement, self.reference,
-                         self._force, self._clipped)
+                         self._force, self._clipped, self.ended)
         self._c_reward = self._task_args[4][1]
         self._action_shape = (self.n, task.plant.n_inputs)
         # The step kernel, its thread split and its arguments that change only at a reset.
@@ -340,7 +448,8 @@ class EpisodeBatch:
         self.rngs[i] = seeding.np_random(seed)[0]
 
     def reset(self, mask: np.ndarray | None = None) -> np.ndarray:
-        """Start new episodes for the elements in ``mask`` (all by default); returns obs."""
+        """Start new episodes for the elements in ``mask`` (all by default); returns obs.
+        :meth:`evaluate` gives their ``info`` table."""
         sel = np.arange(self.n) if mask is None else np.flatnonzero(mask)
         if sel.size:
             eps = [self.task.sample_episode(self.rngs[i], self._road_horizon) for i in sel]
@@ -355,6 +464,8 @@ class EpisodeBatch:
                                                                      for e in eps]))
             self.steps[sel] = 0
             self.clip_count[sel] = 0
+            self.ended[sel] = False
+            self.started[sel] = True
             self.measurement[sel] = self.sim.outputs[sel]
             self.reference[sel] = self.task.reference(self.sim.t[sel])
             self._state = None  # a reset may replace the simulator's road table
@@ -371,40 +482,75 @@ class EpisodeBatch:
         high = self.task.obs_high
         return np.clip(src, -high, high).astype(np.float32)
 
+    def check_action(self, action: Any) -> np.ndarray:
+        """``action`` as a C float64 array of shape (n, m), or ValueError: a wrong shape, a
+        non-real dtype (complex, str, bool, object) or a non-finite value."""
+        a = np.asarray(action)
+        if a.dtype.kind not in REAL_KINDS:
+            raise ValueError(f"actions must be real numbers, got dtype {a.dtype}")
+        if a.shape != self._action_shape:
+            raise ValueError(f"actions must have shape {self._action_shape}, got {a.shape}")
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        if not np.isfinite(a).all():
+            raise ValueError(f"action must be finite, got {a}")
+        return a
+
     def step(self, action: np.ndarray, active: np.ndarray | None = None
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Apply normalised actions (n, m) for one control period to the ``active`` elements.
 
         Returns (obs, reward, terminated, table): ``table`` (n, n_columns) is a fresh array
-        whose named columns (:meth:`info`) make up ``info``.
+        whose named columns (:meth:`info`) make up ``info``.  A rejected action raises
+        ``ValueError`` and changes nothing.
         """
-        a = np.asarray(action, dtype=np.float64)
+        a = np.asarray(action)
+        if a.dtype != np.float64:
+            if a.dtype.kind not in REAL_KINDS:
+                raise ValueError(f"actions must be real numbers, got dtype {a.dtype}")
+            a = a.astype(np.float64)
         if a.shape != self._action_shape:
             raise ValueError(f"actions must have shape {self._action_shape}, got {a.shape}")
         if not a.flags.c_contiguous:
             a = np.ascontiguousarray(a)
         act = self._all if active is None else np.ascontiguousarray(active, dtype=bool)
-        task, sim = self.task, self.sim
-        if task.noise_std > 0:
+        task = self.task
+        if task.noise_std > 0:  # checked before the draws, so that a rejected step draws none
+            if not np.isfinite(a).all():
+                raise ValueError(f"action must be finite, got {a}")
             for i in np.flatnonzero(act):
                 self._noise[:, i] = self.rngs[i].normal(0.0, task.noise_std,
                                                         (task.substeps, task.n_outputs))
+        obs, terminated, table, ok = self._run(a, act, task.substeps)
+        if not ok:
+            raise ValueError(f"action must be finite, got {a}")
+        return obs, table[:, self._c_reward], terminated, table
+
+    def evaluate(self) -> tuple[np.ndarray, np.ndarray]:
+        """(obs, table) of every element at its current state, without stepping: what the
+        task's kernel and the common columns give there with a zero force, the reward
+        columns 0 (no step was taken).  Nothing changes."""
+        obs, _, table, _ = self._run(self._zero_action, self._none, 0)
+        table[:, self._reward_cols] = 0.0
+        return obs, table
+
+    def _run(self, a: np.ndarray, act: np.ndarray, substeps: int
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        """One call of the compiled step (``substeps`` 0: no integration) on this batch."""
+        sim = self.sim
         if self._state is None:
             self._state = sim.state_args()
         table = np.empty((self.n, self._width))
         obs = np.empty((self.n, self.observation_space_dim), np.float32)
         terminated = np.empty(self.n, bool)
-        args = (sim.plant.tag, task.tag, _HOLD.spec.tag, sim.model_args(), self._state,
-                (self._force, self._noise, act), self._stats, task.substeps, a,
+        args = (sim.plant.tag, self.task.tag, _HOLD.spec.tag, sim.model_args(), self._state,
+                (self._force, self._noise, act), self._stats, substeps, a,
                 self._episode, self._task_args, (table, obs, terminated), self._scratch)
         if self._threads:
             ok = sim.kernel(("step", self._threads), _step_parallel, self._threads, *args,
                             sim._work)(self._threads, *args, sim._work)
         else:
             ok = sim.kernel(("step",), _step_serial, *args)(*args)
-        if not ok:
-            raise ValueError(f"action must be finite, got {a}")
-        return obs, table[:, self._c_reward], terminated, table
+        return obs, terminated, table, ok
 
     @property
     def info_names(self) -> list[str]:
@@ -412,9 +558,10 @@ class EpisodeBatch:
         return [name for name, *_ in self._layout]
 
     def info(self, table: np.ndarray, row: int | None = None) -> dict[str, Any]:
-        """``info`` from a step's table: arrays over the batch, or scalars of one ``row``."""
-        if row is not None:  # numpy values: vectors are views of the row, scalars numpy
-            info = dict(zip(self._row_names, self._row_get(table[row]), strict=True))
+        """``info`` from a step's table: arrays over the batch, or numpy values of one
+        ``row`` (vectors are views of the row; float64, int64 and bool scalars)."""
+        if row is not None:
+            info = dict(zip(self._row_names, self._row_get(table[row])))  # noqa: B905 (same length by construction)
             for name, kind in self._row_typed:
                 v = info[name]
                 info[name] = v > 0 if kind == _BOOL else np.int64(v)
@@ -441,12 +588,26 @@ def _actions_finite(a):
 
 
 @njit(cache=True, _nrt=False)
+def _saturate(row, n):
+    """Replace the non-finite values of ``row[:n]`` by ±INFO_LIMIT (NaN: −); whether any
+    was."""
+    bad = False
+    for j in range(n):
+        v = row[j]
+        if not np.isfinite(v):
+            bad = True
+            row[j] = INFO_LIMIT if v > 0 else -INFO_LIMIT
+    return bad
+
+
+@njit(cache=True, _nrt=False)
 def _step_range(b0, b1, chunk, plant_tag, task_tag, ctrl_tag, model, state, inputs, stats,
                 substeps, action, episode, task_args, out, scratch):
     """One control step of elements b0..b1-1: actions, the core, the task's kernel, the
     common ``info`` columns, termination and observations (module docstring).  ``chunk``
-    picks the thread's row of the exogenous-input scratch."""
-    steps, clip_count, measurement, ref, force, clipped = episode
+    picks the thread's row of the exogenous-input scratch.  Inactive elements are not
+    integrated; their row is evaluated at their state (no penalty, no termination)."""
+    steps, clip_count, measurement, ref, force, clipped, ended = episode
     tp, max_force, state_high, obs_high, cols, penalty_rate = task_args
     table, obs, terminated = out
     no_rec, w_rows = scratch
@@ -498,16 +659,26 @@ def _step_range(b0, b1, chunk, plant_tag, task_tag, ctrl_tag, model, state, inpu
         c += nu
         row[c] = aux[bi, 0]
         row[c + 1] = stats[0][bi]
+        row[c + 4] = 0.0
+        row[c + 5] = 0.0
+        row[c + 6] = 0.0
+        overflow = _saturate(row, row.shape[0])
         observer_bad = status[bi] == Status.OBSERVER_DIVERGED or \
             status[bi] == Status.SOLVE_FAILED or beyond
         row[c + 4] = 1.0 if observer_bad else 0.0
         plant_bad = (status[bi] == Status.PLANT_DIVERGED and not observer_bad) \
-            or row[c_envelope] > 0
+            or row[c_envelope] > 0 or (overflow and not observer_bad)
         row[c + 5] = 1.0 if plant_bad else 0.0
-        terminated[bi] = observer_bad or plant_bad
-        penalty = -penalty_rate * max(horizon - steps[bi], 0) if terminated[bi] else 0.0
-        row[c + 6] = penalty
-        row[c_reward] += penalty
+        now = observer_bad or plant_bad
+        if active[bi]:
+            if now and not ended[bi]:  # the step that ends the episode: the penalty, once
+                penalty = -penalty_rate * max(horizon - steps[bi], 0)
+                row[c + 6] = penalty
+                row[c_reward] = max(row[c_reward] + penalty, -INFO_LIMIT)
+                ended[bi] = True
+            terminated[bi] = ended[bi]
+        else:
+            terminated[bi] = now
         for i in range(obs.shape[1]):
             if obs_mode == 0:
                 v = xh[bi, i] - ref[bi, i]

@@ -2,20 +2,22 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
 
-from afo_gym._checks import check_choice, check_number
+from afo_gym._checks import check_bool, check_choice, check_number
 from afo_gym.envs.base import AFOEnv
 from afo_gym.envs.batch import (
+    MAX_WEIGHT,
     EnvSettings,
     Episode,
     Task,
     draw_scale,
     resolve_step,
     scale_range,
+    settings_dataclass,
 )
 from afo_gym.envs.rendering import render_half_car
 from afo_gym.metrics import dynamic_tire_load_ratio, peak, rms, weighted_rms
@@ -27,6 +29,13 @@ from afo_gym.sim import Simulator
 #: Bounds of x̂ and of the observation: [z, ż, θ, θ̇, z_uf, ż_uf, z_ur, ż_ur] (m, m/s, rad, rad/s).
 STATE_HIGH = np.array([0.5, 5.0, 0.5, 5.0, 0.5, 20.0, 0.5, 20.0])
 ROADS = ("bump", "iso8608", "flat")
+ROAD_CLASSES = tuple("ABCDEFGH")
+#: Unless ``paper_episode``: each episode's bump is ``road_amplitude`` times a factor drawn
+#: uniformly from this range, and both bumps come this many seconds (uniform) after the
+#: paper's 0.5 s and 3 s.
+BUMP_SCALE, BUMP_SHIFT = (0.5, 1.5), (-0.25, 0.5)
+#: The largest magnitude of a membership universe's bound (``ranges``).
+MAX_UNIVERSE = 1e6
 #: RK4 step when ``dt=None``: two per 5 ms control period (< 2e-5 of a 1 ms run's range).
 DEFAULT_DT = 2.5e-3
 # Reward normalisations: 1 m/s², 1 rad/s², 5 cm of suspension travel, 1 cm of tire deflection.
@@ -35,12 +44,32 @@ _RAMP_TIME = 0.5  # random roads fade in over this time so that the wheels start
 G = 9.81  # for the static wheel loads of the dynamic tire load ratio
 
 
-@dataclass(frozen=True)
+def check_ranges(name: str, value: Any, n: int) -> tuple[tuple[float, float], ...]:
+    """``value`` as ``n`` (lo, hi) pairs of finite numbers, lo < hi, |lo|, |hi| <= 1e6 (the
+    membership universes of the fuzzy inputs); else ValueError naming ``name``."""
+    try:
+        pairs = [tuple(pair) for pair in value]
+    except TypeError:
+        raise ValueError(f"{name} must be {n} (lo, hi) pairs, got {value!r}") from None
+    if len(pairs) != n or any(len(pair) != 2 for pair in pairs):
+        raise ValueError(f"{name} must be {n} (lo, hi) pairs, got {value!r}")
+    out = []
+    for i, pair in enumerate(pairs):
+        lo, hi = (check_number(f"{name}[{i}]", v, -MAX_UNIVERSE, MAX_UNIVERSE, strict=False)
+                  for v in pair)
+        if not lo < hi:
+            raise ValueError(f"{name}[{i}] must have lo < hi, got {pair!r}")
+        out.append((lo, hi))
+    return tuple(out)
+
+
+@settings_dataclass
 class HalfCarSettings(EnvSettings):
     """Every keyword argument of :class:`HalfCarEnv` (validated; see its docstring)."""
 
     control_period: float = 0.005
     max_force: float = 4000.0
+    paper_episode: bool = False
     road: str = "bump"
     road_amplitude: float = 0.05
     road_class: str = "C"
@@ -58,19 +87,23 @@ class HalfCarSettings(EnvSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        check_bool("paper_episode", self.paper_episode)
         check_choice("road", self.road, ROADS)
-        for name in ("speed", "max_travel", "max_pitch", "max_heave"):
-            check_number(name, getattr(self, name), 0.0)
-        for name in ("road_amplitude", "w_heave_acc", "w_pitch_acc", "w_travel", "w_tire",
-                     "w_effort"):
-            check_number(name, getattr(self, name), 0.0, strict=False)
+        check_number("speed", self.speed, 0.0, 100.0)
+        for name in ("max_travel", "max_pitch", "max_heave"):
+            check_number(name, getattr(self, name), 0.0, 1e3)
+        check_number("road_amplitude", self.road_amplitude, 0.0, 1.0, strict=False)
+        for name in ("w_heave_acc", "w_pitch_acc", "w_travel", "w_tire", "w_effort"):
+            check_number(name, getattr(self, name), 0.0, MAX_WEIGHT, strict=False)
         scale_range("sprung_mass_scale", self.sprung_mass_scale)
-        if not isinstance(self.road_class, str) or self.road_class.upper() not in "ABCDEFGH":
-            raise ValueError(f"road_class must be one of A..H, got {self.road_class!r}")
+        if not isinstance(self.road_class, str) or self.road_class.upper() not in ROAD_CLASSES:
+            raise ValueError(f"road_class must be one of {''.join(ROAD_CLASSES)}, got "
+                             f"{self.road_class!r}")
+        object.__setattr__(self, "ranges", check_ranges("ranges", self.ranges,
+                                                        half_car.N_STATES))
 
     def observer(self):
-        return half_car.SPEC.observer(ranges=tuple(tuple(r) for r in self.ranges),
-                                      **self.observer_kwargs())
+        return half_car.SPEC.observer(ranges=self.ranges, **self.observer_kwargs())
 
 
 @njit(cache=True, _nrt=False)
@@ -100,12 +133,12 @@ class HalfCarTask(Task):
 
     kernel = _evaluate
     columns = {"reward_heave_acc": (0, 1), "reward_pitch_acc": (1, 2), "reward_travel": (2, 3),
-               "reward_tire": (3, 4), "reward_effort": (4, 5), "reward": (5, 6),
+               "reward_tire": (3, 4), "reward_effort": (4, 5), "reward_total": (5, 6),
                "envelope": (6, 7), "heave_acc": (7, 8), "pitch_acc": (8, 9),
                "suspension_travel": (9, 11), "tire_deflection": (11, 13), "road": (13, 15)}
     metric_signals = ("state", "heave_acc", "pitch_acc", "suspension_travel",
                       "tire_deflection", "force", "estimation_error", "observer_diverged",
-                      "reward")
+                      "reward_total")
 
     def __init__(self, settings: HalfCarSettings) -> None:
         self.settings = s = settings
@@ -141,9 +174,16 @@ class HalfCarTask(Task):
     def sample_episode(self, rng: np.random.Generator, horizon: int) -> Episode:
         s = self.settings
         t, fixed_road = self._time_grid(horizon)
-        if fixed_road is None:  # a new random road
+        if s.road == "iso8608":  # a new random road
             ramp = np.clip(t / _RAMP_TIME, 0.0, 1.0)
             road = self.road_model.sample(t, rng) * (ramp * ramp * (3 - 2 * ramp))[:, None]
+        elif fixed_road is None:  # a bump of this episode's height and time
+            paper = self.road_model
+            shift = rng.uniform(*BUMP_SHIFT)
+            road = BumpRoad(amplitude=paper.amplitude * rng.uniform(*BUMP_SCALE),
+                            front_start=paper.front_start + shift,
+                            rear_start=paper.rear_start + shift,
+                            duration=paper.duration).sample(t)
         else:
             road = fixed_road
         mass = draw_scale(rng, "sprung_mass_scale", s.sprung_mass_scale)
@@ -155,10 +195,13 @@ class HalfCarTask(Task):
 
     def _time_grid(self, horizon: int) -> tuple[np.ndarray, np.ndarray | None]:
         """The road's dt/2 grid for ``horizon`` control steps, and the road table on it when
-        it is deterministic (bump, flat); both cached (episode starts are frequent)."""
+        it is the same every episode (``paper_episode`` bump, flat); both cached (episode
+        starts are frequent)."""
         if horizon not in self._grids:
-            t = np.arange(2 * horizon * self.substeps + 3) * (self.dt / 2)
-            fixed = None if self.settings.road == "iso8608" else self.road_model.sample(t)
+            t = np.arange(self.table_points(horizon)) * (self.dt / 2)
+            s = self.settings
+            random = s.road == "iso8608" or (s.road == "bump" and not s.paper_episode)
+            fixed = None if random else self.road_model.sample(t)
             for a in (t, fixed):
                 if a is not None:
                     a.flags.writeable = False  # shared by every episode
@@ -216,16 +259,17 @@ class HalfCarEnv(AFOEnv):
     Plant and observer are integrated together by RK4 in two substeps of ``dt`` = 2.5 ms
     inside each control period (5 ms), the force held over it; against ``dt`` = 1 ms the
     trajectories differ by < 2e-5 of their range (tests/test_envs.py).  With ``dt=None``
-    (the default) a stiff corrective term gets the smaller step it needs,
-    ``ObserverConfig.stable_step()`` = 2/(2k κ'(0)): e.g. 67 µs for T1.5 with μ = 1,
-    k_o = 1000 (75 substeps, so about 35× slower); non-smooth terms (sign, |e|^½) chatter
-    at any step and keep 2.5 ms.
+    (the default) a stiff or non-smooth corrective term gets ``method="imex"`` (the output
+    injection implicit), whose step is bounded by the observer's own time scale, 2/k
+    (``ObserverConfig.stable_step``); at most 1000 steps per control period
+    (``MAX_SUBSTEPS``: beyond, a ``ValueError`` says what to change).
 
     ## Action Space
     ``Box(-1, 1, (2,), float32)``: front and rear actuator forces as fractions of
     ``max_force`` (4000 N by default, which covers law (46) on the paper's bump, ~2.8 kN).
     Out-of-range actions are clipped (``info["n_clipped"]``, ``info["clip_count"]``);
-    NaN/inf actions raise ``ValueError``.
+    NaN/inf, complex, string or bool actions and a wrong shape raise ``ValueError`` and
+    change nothing.
 
     ## Observation Space
     ``Box(-high, high, (8,), float32)`` with high = [0.5 m, 5 m/s, 0.5 rad, 5 rad/s,
@@ -238,45 +282,60 @@ class HalfCarEnv(AFOEnv):
     r = −[w_heave_acc (z̈/1 m s⁻²)² + w_pitch_acc (θ̈/1 rad s⁻²)²
           + w_travel Σ_{f,r} ((z_s − z_u)/0.05 m)² + w_tire Σ_{f,r} ((z_u − z_r)/0.01 m)²
           + w_effort Σ a²]
-    at the end of the control period; defaults 1, 0.5, 0.1, 0.1, 0.01.  A step that
-    terminates the episode also gets −``termination_penalty`` (10) × the control steps
-    the episode had left, so that ending early never pays (left of ``max_episode_steps``
-    in the vector env; of the default 1000 in a single env, which Gymnasium 1.x's
-    ``gym.make`` does not tell its TimeLimit).  Each term is in
-    ``info["reward_<term>"]`` (``reward_termination`` for the last one).
+    at the end of the control period; defaults 1, 0.5, 0.1, 0.1, 0.01 (each in [0, 1e6]).
+    The step that terminates the episode also gets −``termination_penalty`` (10, in
+    [0, 1e6]) × the control steps the episode had left, so that ending early never pays
+    (left of ``max_episode_steps`` in the vector env; of the default 1000 in a single env,
+    which Gymnasium 1.x's ``gym.make`` does not tell its TimeLimit).  Each term is in
+    ``info["reward_<term>"]`` (``reward_termination`` for the last one), their sum in
+    ``info["reward_total"]``.  Reward and ``info`` are always finite: a value that would
+    overflow is saturated at ±1e300 and ends the episode (``out_of_envelope``).
 
     ## Starting State
     Rest, x(0) = x̂(0) = 0 and θ(0) = 0 (the paper's defaults); ``init_state_std`` > 0
-    draws x(0) ~ N(0, std · [2 cm, 0.1 m/s, 0.01 rad, 0.1 rad/s, 5 mm, 0.1 m/s, 5 mm,
-    0.1 m/s]) while x̂(0) stays 0.  Road: the paper's bump (front at 0.5 s, rear at
-    3 s, ``road_amplitude`` 0.05 m, i.e. 10 cm high), an ISO 8608 random road
-    (``road="iso8608"``, ``road_class``, ``speed`` m/s, drawn from ``np_random``, faded
-    in over 0.5 s) or ``"flat"``.  ``sprung_mass_scale`` (a number or a (lo, hi) range,
-    drawn per episode) scales the TRUE body mass and inertia; the observer and
-    ``nominal_params`` (what a controller should use) stay nominal.
+    (at most 100) draws x(0) ~ N(0, std · [2 cm, 0.1 m/s, 0.01 rad, 0.1 rad/s, 5 mm,
+    0.1 m/s, 5 mm, 0.1 m/s]) while x̂(0) stays 0.  Road (``road``): ``"bump"`` (default),
+    the paper's cosine bump met by the front wheel, then 2.5 s later by the rear, whose
+    height and time are drawn per episode from ``np_random`` so that episodes vary with the
+    seed: ``road_amplitude`` (0.05 m, i.e. 10 cm high, in [0, 1]) × U(0.5, 1.5), the front
+    bump at 0.5 s + U(−0.25, 0.5) s; ``paper_episode=True`` gives the paper's exact episode
+    (the bump of ``road_amplitude`` at 0.5 s and 3 s, nothing drawn but what other settings
+    ask for).  ``"iso8608"``: an ISO 8608 random road (``road_class`` one of A–H, ``speed``
+    in (0, 100] m/s, drawn from ``np_random``, faded in over 0.5 s); ``"flat"``.
+    ``sprung_mass_scale`` (a number or a (lo, hi) range in [0.1, 10], drawn per episode)
+    scales the TRUE body mass and inertia; the observer and ``nominal_params`` (what a
+    controller should use) stay nominal.
 
     ## Episode End
     Terminated when the plant leaves its envelope (|z| > ``max_heave`` 0.3 m,
     |θ| > ``max_pitch`` 0.3 rad or a suspension travel beyond ``max_travel`` 0.2 m) or
     the observer diverges (non-finite, or an estimate beyond the observation bounds),
     with ``info["observer_diverged"] = True``.  Truncated by TimeLimit after 1000 steps
-    (5 s, the paper's simulation length).
+    (5 s, the paper's simulation length).  Stepped on after it terminated (no reset), an
+    episode keeps ``terminated`` True; its reward is then its terms alone, never the
+    penalty again.
 
     ## Arguments
-    ``observe``, ``control_period``, ``dt``, ``method`` ("rk4"/"euler"), ``max_force``,
-    ``road``, ``road_amplitude``, ``road_class``, ``speed``, ``noise_std`` (m, rad; drawn
-    every dt), ``sprung_mass_scale``, ``init_state_std``; observer: ``kappa`` (id "T1.1"…
-    "T2.7" or alias), ``k``, ``mu``, ``k_o``, ``eps0``, ``p``, ``c1``, ``c2``, ``sigma``,
-    ``adaptation``, ``ranges`` (8 membership universes); reward weights ``w_*``;
-    ``termination_penalty``; envelope ``max_heave``, ``max_pitch``, ``max_travel``.  A bad
-    name, type or value
-    raises ``ValueError`` naming it.
+    ``observe``, ``control_period`` (in (0, 1] s), ``dt``, ``method`` ("rk4"/"euler"/
+    "imex"), ``max_force`` (in (0, 1e7] N), ``paper_episode``, ``road``,
+    ``road_amplitude``, ``road_class``, ``speed``, ``noise_std`` (m, rad, in [0, 1e3];
+    drawn every dt), ``sprung_mass_scale``, ``init_state_std``; observer: ``kappa`` (id
+    "T1.1"… "T2.7" or alias), ``k``, ``mu``, ``k_o``, ``eps0``, ``p``, ``c1``, ``c2``,
+    ``sigma`` (each at most 1e9), ``adaptation``, ``ranges`` (8 membership universes
+    (lo, hi), lo < hi, |lo|, |hi| <= 1e6); reward weights ``w_*``;
+    ``termination_penalty``; envelope ``max_heave``, ``max_pitch``, ``max_travel`` (in
+    (0, 1e3]).  A bad type or value raises ``ValueError`` naming it; an unknown name
+    raises ``UnexpectedKeywordError`` (a ``TypeError`` in Python's words and a
+    ``ValueError``).
 
-    ``info`` holds the true ``state``, the ``measurement``, ``estimation_error`` (x̂ − x),
+    ``info`` (the same keys after ``reset``, where the reward terms are 0 and the force 0)
+    holds the true ``state``, the ``measurement``, ``estimation_error`` (x̂ − x),
     ``theta_norm`` (‖θ‖), ``road`` (z_rf, z_rr), ``force`` (N), ``heave_acc``,
-    ``pitch_acc``, ``suspension_travel``, ``tire_deflection``, ``t`` and the reward terms.
+    ``pitch_acc``, ``suspension_travel``, ``tire_deflection``, ``t``, ``n_clipped``,
+    ``clip_count``, ``observer_diverged``, ``out_of_envelope`` and the reward terms, as
+    numpy values.  ``metadata["render_fps"]`` is 1/``control_period`` (200).
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 200}
     settings_cls = HalfCarSettings
     task_cls = HalfCarTask

@@ -8,7 +8,6 @@ single env and (through :class:`~afo_gym.envs.vector.AFOVectorEnv`) a native vec
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -16,25 +15,42 @@ from numba import njit
 
 from afo_gym._checks import check_number
 from afo_gym.envs.base import AFOEnv
-from afo_gym.envs.batch import EnvSettings, Episode, Task, resolve_step
+from afo_gym.envs.batch import (
+    MAX_WEIGHT,
+    EnvSettings,
+    Episode,
+    Task,
+    resolve_step,
+    settings_dataclass,
+)
 from afo_gym.envs.rendering import Viewport, fill_rect, outline_rect
 from afo_gym.metrics import peak, rms
 from afo_gym.plants.base import PlantSpec, plant_spec
 from afo_gym.sim import Simulator
 
+#: The largest state bound, initial state or envelope (the observer's divergence bound).
+MAX_STATE = 1e6
 
-def _vector(name: str, value: Any, size: int, positive: bool) -> np.ndarray:
-    """``value`` (a number or ``size`` numbers) as a finite float vector, validated."""
-    v = np.broadcast_to(np.asarray(value, dtype=float), (size,)) \
-        if np.ndim(value) == 0 else np.asarray(value, dtype=float)
+
+def _vector(name: str, value: Any, size: int, positive: bool | None,
+            high: float | None = None) -> np.ndarray:
+    """``value`` (a number or ``size`` numbers) as a finite float vector in (0, high]
+    (``positive``), [0, high] (False) or (-inf, high] (None), validated."""
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number or {size} numbers, got {value!r}") from None
+    if v.ndim == 0:
+        v = np.broadcast_to(v, (size,))
     if v.shape != (size,):
         raise ValueError(f"{name} must be a number or {size} numbers, got {value!r}")
     for x in v:
-        check_number(name, x, 0.0, strict=positive)
+        check_number(name, x, None if positive is None else 0.0, high,
+                     strict=bool(positive))
     return v.copy()
 
 
-@dataclass(frozen=True)
+@settings_dataclass
 class PlantSettings(EnvSettings):
     """Every keyword argument of :class:`PlantEnv` (validated)."""
 
@@ -57,16 +73,16 @@ class PlantSettings(EnvSettings):
         spec = plant_spec(self.plant)
         spec.params_array(self.params)
         n = spec.n_states
-        _vector("state_high", self.state_high, n, True)
+        _vector("state_high", self.state_high, n, True, MAX_STATE)
         if self.max_state is not None:
-            _vector("max_state", self.max_state, n, True)
-        _vector("w_state", self.w_state, n, False)
+            _vector("max_state", self.max_state, n, True, MAX_STATE)
+        _vector("w_state", self.w_state, n, False, MAX_WEIGHT)
         for name in ("x0", "x_hat0"):
-            v = np.asarray(getattr(self, name), dtype=float)
-            if np.broadcast_shapes(v.shape, (n,)) != (n,) or not np.all(np.isfinite(v)):
-                raise ValueError(f"{name} must be a finite number or {n} numbers")
-        check_number("episode_time", self.episode_time, 0.0)
-        check_number("w_effort", self.w_effort, 0.0, strict=False)
+            v = _vector(name, getattr(self, name), n, None, MAX_STATE)
+            if not np.all(np.abs(v) <= MAX_STATE):
+                raise ValueError(f"{name} must be within ±{MAX_STATE:g}, got {v}")
+        check_number("episode_time", self.episode_time, 0.0, 1e6)
+        check_number("w_effort", self.w_effort, 0.0, MAX_WEIGHT, strict=False)
 
 
 @njit(cache=True, _nrt=False)
@@ -91,7 +107,7 @@ class PlantTask(Task):
     """Regulation of any plant to x = 0 (see :class:`PlantEnv`)."""
 
     kernel = _evaluate
-    columns = {"reward_state": (0, 1), "reward_effort": (1, 2), "reward": (2, 3),
+    columns = {"reward_state": (0, 1), "reward_effort": (1, 2), "reward_total": (2, 3),
                "envelope": (3, 4)}
 
     def __init__(self, settings: PlantSettings) -> None:
@@ -166,9 +182,12 @@ class PlantEnv(AFOEnv):
     diverged observer.
 
     ## Rewards
-    r = −Σ_i w_state_i x_i² − w_effort Σ a², terms in ``info["reward_state"]``,
-    ``info["reward_effort"]``; a terminating step is charged ``termination_penalty`` per
-    step it skips.
+    r = −Σ_i w_state_i x_i² − w_effort Σ a² (weights in [0, 1e6]), terms in
+    ``info["reward_state"]``, ``info["reward_effort"]``, the sum in
+    ``info["reward_total"]``; the step that terminates the episode is charged
+    ``termination_penalty`` per step it skips, once (stepped on without a reset, the
+    episode stays terminated with no further penalty); finite always (saturated at ±1e300,
+    which ends the episode).
 
     ## Starting State
     x(0) = ``x0`` + N(0, ``init_state_std``²), x̂(0) = ``x_hat0``, θ(0) = 0.
@@ -179,11 +198,15 @@ class PlantEnv(AFOEnv):
 
     ## Arguments
     ``plant``, ``params`` (the plant's parameter dataclass), ``control_period`` (0.01 s),
-    ``episode_time`` (10 s), ``x0``, ``x_hat0``, ``init_state_std``, ``state_high``,
-    ``max_state``, ``w_state``, ``w_effort``, and the common ones: ``observe``, ``dt``,
-    ``method``, ``max_force`` (1), ``noise_std``, ``termination_penalty``, the observer's
-    ``kappa``, ``k``, ``mu``, ``k_o``, ``eps0``, ``p``, ``c1``, ``c2``, ``sigma``,
-    ``adaptation``.
+    ``episode_time`` (10 s, at most 1e6), ``x0``, ``x_hat0`` (within ±1e6),
+    ``init_state_std``, ``state_high``, ``max_state`` (in (0, 1e6]), ``w_state``,
+    ``w_effort``, and the common ones (ranges in :class:`~afo_gym.envs.batch.EnvSettings`):
+    ``observe``, ``dt``, ``method``, ``max_force`` (1), ``noise_std``,
+    ``termination_penalty``, the observer's ``kappa``, ``k``, ``mu``, ``k_o``, ``eps0``,
+    ``p``, ``c1``, ``c2``, ``sigma``, ``adaptation``.  An unknown name raises
+    ``UnexpectedKeywordError`` (a ``TypeError`` and a ``ValueError``); ``reset``'s ``info``
+    has a step's keys (the reward terms 0); ``metadata["render_fps"]`` is
+    1/``control_period``.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}

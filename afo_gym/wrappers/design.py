@@ -349,13 +349,13 @@ class Front:
         return self._finish(code, obs, agent, table)
 
     def info(self, table: np.ndarray, row: int | None = None) -> dict[str, Any]:
-        """``info`` entries of a table: arrays over the batch, or one ``row``'s (floats and
-        bools for ‖θ‖ and the divergence flag)."""
+        """``info`` entries of a table: arrays over the batch, or one ``row``'s (numpy
+        float64 and bool scalars for ‖θ‖ and the divergence flag)."""
         if row is not None:
             r = table[row]
             out = {name: r[cols] for name, cols in self.columns}
-            out["theta_norm"] = float(r[-2])
-            out["observer_diverged"] = bool(r[-1])
+            out["theta_norm"] = r[-2]
+            out["observer_diverged"] = np.bool_(r[-1] > 0)
             return out
         out = {name: table[:, cols] for name, cols in self.columns}
         out["theta_norm"] = table[:, -2]
