@@ -7,8 +7,9 @@ An in-loop controller is a :class:`ControllerSpec`: a name and one jitted law
                              # caller passes, e.g. an env's action) and parameters p
 
 registered like a plant (:mod:`afo_gym.plugins`).  :class:`Controller` pairs a spec with its
-parameter vector and says what it is fed.  The three built in: ``hold`` (u = u_ext, what the
-envs use), ``square_wave`` (Example 1's input) and ``backstepping`` (law 46).  A user's own
+parameter vector and says what it is fed.  The four built in: ``hold`` (u = u_ext, what the
+envs use), ``square_wave`` (Example 1's input), ``sine_wave`` (a held-out input of Example 1)
+and ``backstepping`` (law 46).  A user's own
 state-feedback law is one more spec, written anywhere.
 
 Law (46) of Lin & Huang, as used in the paper's Example 2 (signs re-derived,
@@ -183,6 +184,12 @@ def _square_wave(t, x, u_ext, p, u):
 
 
 @njit(cache=True, _nrt=False)
+def _sine_wave(t, x, u_ext, p, u):
+    """u = p[0] sin(2π t / p[1]) (a held-out input of Example 1)."""
+    u[0] = p[0] * np.sin(2.0 * np.pi * t / p[1])
+
+
+@njit(cache=True, _nrt=False)
 def _backstepping(t, x, u_ext, p, u):
     """Law (46) with plant constants p[:12] and gains p[12:15]."""
     force_scalar(x, p[:12], p[12:15], u)
@@ -190,6 +197,7 @@ def _backstepping(t, x, u_ext, p, u):
 
 HOLD = register_controller(ControllerSpec("hold", _hold))
 SQUARE_WAVE = register_controller(ControllerSpec("square_wave", _square_wave, n_inputs=1))
+SINE_WAVE = register_controller(ControllerSpec("sine_wave", _sine_wave, n_inputs=1))
 BACKSTEPPING = register_controller(ControllerSpec("backstepping", _backstepping, n_states=8,
                                                   n_inputs=2))
 
@@ -222,6 +230,12 @@ class Controller:
         if not (np.isfinite(period) and period > 0 and np.isfinite(amplitude)):
             raise ValueError("square wave needs a finite amplitude and a period > 0")
         return cls(SQUARE_WAVE, np.array([amplitude, period], dtype=float))
+
+    @classmethod
+    def sine_wave(cls, amplitude: float = 1.0, period: float = 2.0) -> Controller:
+        if not (np.isfinite(period) and period > 0 and np.isfinite(amplitude)):
+            raise ValueError("sine wave needs a finite amplitude and a period > 0")
+        return cls(SINE_WAVE, np.array([amplitude, period], dtype=float))
 
     @classmethod
     def backstepping(cls, params: HalfCarParams | None = None,

@@ -3,6 +3,7 @@
     afo-gym benchmark                          # full matrix, 3 seeds, 2 workers
     afo-gym benchmark --smoke --out /tmp/smoke # the CI subset, seconds
     afo-gym benchmark --models runs/ppo_estimate,runs/ppo_true
+    afo-gym benchmark --backend ray --address auto   # the cells as tasks of a Ray cluster
 
 Controllers: passive; law (46) fed the true state ("backstepping-true"), fed the estimate of
 each observer ("backstepping-est", the EKF included); each SB3 model of ``--models`` likewise
@@ -41,6 +42,7 @@ from tqdm import tqdm
 
 from afo_gym import __version__
 from afo_gym.commands import command_parser, load_sb3
+from afo_gym.commands.tune import BACKENDS, ray_session
 from afo_gym.observer import KAPPAS
 from agents.harness import (
     SCENARIOS,
@@ -179,12 +181,25 @@ def _one_thread_per_process() -> Iterator[None]:
                 os.environ[k] = v
 
 
-def run_matrix(jobs: list[Job], workers: int, progress: bool = True
+def run_matrix(jobs: list[Job], workers: int, progress: bool = True, backend: str = "process",
+               address: str | None = None
                ) -> tuple[list[dict[str, Any]], dict[str, dict[tuple[str, str], np.ndarray]]]:
-    """Every job (``workers`` processes), rows in job order, traces per scenario."""
+    """Every job (``workers`` processes, or Ray tasks of one CPU each with ``backend="ray"``:
+    a local Ray of ``workers`` CPUs, or the cluster at ``address``), rows in job order,
+    traces per scenario."""
     results: list[Any] = [None] * len(jobs)
     bar = tqdm(total=len(jobs), desc="benchmark", unit="job", disable=not progress)
-    if workers > 1:
+    if backend == "ray":
+        with ray_session("benchmark", address, workers) as ray:
+            task = ray.remote(num_cpus=1, runtime_env={
+                "env_vars": dict.fromkeys(_THREAD_VARS, "1")})(_indexed)
+            pending = [task.remote(item) for item in enumerate(jobs)]
+            while pending:
+                done, pending = ray.wait(pending)
+                for i, res in ray.get(done):
+                    results[i] = res
+                    bar.update()
+    elif workers > 1:
         with _one_thread_per_process():
             pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker)
         with pool:
@@ -493,7 +508,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--env-kwargs", type=json.loads, default={},
                    help="JSON dict of env keyword arguments for every row (e.g. a finer dt)")
     p.add_argument("--workers", type=int, default=2,
-                   help="processes that run the (scenario, observer) cells")
+                   help="processes that run the (scenario, observer) cells (with --backend "
+                        "ray: the CPUs of the local Ray)")
+    p.add_argument("--backend", choices=BACKENDS, default="process",
+                   help="what runs the cells: a process pool, or Ray tasks (needs the tune "
+                        "extra, pip install \"afo-gym[tune]\"); the rows are the same")
+    p.add_argument("--address", default=None,
+                   help="with --backend ray: join the Ray cluster at this address ('auto', "
+                        "'ray://host:10001') instead of starting one on this machine")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -506,6 +528,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.seeds, args.max_episode_steps = SMOKE["seeds"], SMOKE["steps"]
     if args.seeds < 1 or args.workers < 1:
         p.error("--seeds and --workers must be >= 1")
+    if args.address and args.backend != "ray":
+        p.error("--address needs --backend ray")
     if not isinstance(args.env_kwargs, dict):
         p.error("--env-kwargs must be a JSON object")
     if DEFAULT_OBSERVER not in args.observers:  # the true-state reference runs with it
@@ -523,7 +547,8 @@ def main(argv: list[str] | None = None) -> Path:
     jobs = [Job(s, o, seeds, args.max_episode_steps, models, env_kwargs)
             for s in args.scenarios for o in args.observers]
     start = time.perf_counter()
-    rows, traces = run_matrix(jobs, args.workers, not args.no_progress)
+    rows, traces = run_matrix(jobs, args.workers, not args.no_progress, args.backend,
+                              args.address)
     wall = time.perf_counter() - start
     add_price(rows)
     write_csv(rows, args.out / "benchmark.csv")

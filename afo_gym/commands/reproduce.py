@@ -2,7 +2,9 @@
 
 Runs Example 1 and the paper's three Example 2 cases (passive; law 46 on the true state; the
 same with noisy outputs) plus law 46 fed the observer's estimate, each with adaptation on and
-off, and a few clearly labelled runs with constants other than the paper's.  Writes PNG
+off, a few clearly labelled runs with constants other than the paper's (NOT PAPER) and the
+tuned designs of :mod:`afo_gym.paper` (TUNED, ``tune_ex1_fig4c.png``: θᵀψ following f like
+Fig. 4c; ``tune_ex2_estimate.png``; docs/tuning.md).  Writes PNG
 figures, ``metrics.md`` and ``metrics.csv`` to ``--out``; ``--dt-study`` adds the step-size
 study (``dt_study.md``, ``ex1_dt_study.png``).  Timings go to the console only, so the
 files depend on the code alone.
@@ -33,6 +35,8 @@ from afo_gym.commands import command_parser  # noqa: E402
 from afo_gym.paper import (  # noqa: E402
     EXAMPLE1_MU,
     EXAMPLE2_NOISE_STD,
+    TUNED_EXAMPLE1,
+    TUNED_HALF_CAR,
     SimulationResult,
     simulate_example1,
     simulate_example2,
@@ -82,6 +86,17 @@ ALT_CASES = (
     Case("alt_ex2_noise_k30", f"NOT PAPER: Ex. 2 law (46) on x, noise σ = "
          f"{EXAMPLE2_NOISE_STD:g}, k = 30", 2, ("backstepping", "true", EXAMPLE2_NOISE_STD),
          {"k": 30.0}, paper=False),
+)
+
+#: The tuned designs of afo_gym.paper (found by afo-gym tune, docs/tuning.md): NOT PAPER.
+TUNED_CASES = (
+    Case("tuned_ex1", "TUNED (NOT PAPER): Ex. 1, TUNED_EXAMPLE1", 1, kwargs=TUNED_EXAMPLE1,
+         paper=False),
+    Case("tuned_ex2_estimate", "TUNED (NOT PAPER): Ex. 2 law (46) on x̂, TUNED_HALF_CAR", 2,
+         ("backstepping", "estimate"), TUNED_HALF_CAR, paper=False),
+    Case("tuned_ex2_estimate_noise", f"TUNED (NOT PAPER): Ex. 2 law (46) on x̂, noise σ = "
+         f"{EXAMPLE2_NOISE_STD:g}, TUNED_HALF_CAR", 2,
+         ("backstepping", "estimate", EXAMPLE2_NOISE_STD), TUNED_HALF_CAR, paper=False),
 )
 
 
@@ -134,7 +149,7 @@ def write_tables(rows: list[dict[str, Any]], out: Path) -> None:
         writer.writeheader()
         writer.writerows({k: f"{v:.10g}" if isinstance(v, float) else v for k, v in r.items()}
                          for r in rows)
-    ex1 = [r for r in rows if r["case"].startswith(("ex1", "alt_ex1"))]
+    ex1 = [r for r in rows if r["case"].startswith(("ex1", "alt_ex1", "tuned_ex1"))]
     ex2 = [r for r in rows if r not in ex1]
     head = [("label", "case"), ("adaptation", "adapt.")]
     md = ["# Reproduction metrics", "",
@@ -187,6 +202,41 @@ def plot_example1(res: SimulationResult, res_off: SimulationResult, path: Path) 
     gap = np.abs(res.x_hat[:, 1] - res_off.x_hat[:, 1]).max()
     fig.suptitle(f"Example 1 (Fig. 4): observer (42), μ = {EXAMPLE1_MU:g}, dt = "
                  f"{res.settings['dt']:g} s; adaptation off changes x̂2 by at most {gap:.2g}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_tuned_example1(res: SimulationResult, res_off: SimulationResult, path: Path) -> None:
+    """Example 1 with TUNED_EXAMPLE1, adaptation on vs off: x2 and its estimates, ẽ2, and
+    θᵀψ(η̂) against f (like Fig. 4c)."""
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8.5), sharex=True)
+    win = res.t >= EX1_T0
+    rms = [np.sqrt(np.mean(r.error[win, 1] ** 2)) for r in (res, res_off)]
+    axes[0].plot(res.t, res.x[:, 1], ":", color="k", lw=1.4, label="x2 (true)")
+    axes[0].plot(res.t, res.x_hat[:, 1], color="tab:red", lw=0.9, label="x̂2, adaptation on")
+    axes[0].plot(res.t, res_off.x_hat[:, 1], color="tab:blue", lw=0.8, alpha=0.7,
+                 label="x̂2, adaptation off")
+    axes[0].set_ylim(-1.5, 1.5)
+    axes[0].set_ylabel("(a) x2, x̂2")
+    axes[1].plot(res.t, res.error[:, 1], color="tab:red", lw=0.9,
+                 label=f"on: RMS {rms[0]:.3g} on t ≥ {EX1_T0:g} s")
+    axes[1].plot(res.t, res_off.error[:, 1], color="tab:blue", lw=0.8, alpha=0.7,
+                 label=f"off: RMS {rms[1]:.3g}")
+    axes[1].set_ylim(-0.2, 0.2)
+    axes[1].set_ylabel("(b) ẽ2 = x̂2 − x2")
+    axes[2].plot(res.t, res.f, ":", color="k", lw=1.4, label="f(x, u)")
+    axes[2].plot(res.t, res.f_hat, color="tab:red", lw=0.9, label="θᵀψ(η̂), adaptation on")
+    axes[2].set_ylim(-6, 6)
+    axes[2].set_ylabel("(c) θᵀψ(η̂) and f")
+    axes[2].set_xlabel("t (s)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    obs = res.settings["observer"]
+    fig.suptitle(f"Example 1, tuned design (NOT PAPER): {obs.kappa}, k = {obs.k:.3g}, c₁ = "
+                 f"{obs.c1:.3g}, c₂ = {obs.c2:.3g}, σ = {obs.sigma:.2g}; adaptation off is "
+                 f"{rms[1] / rms[0]:.1f}× worse", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -248,7 +298,7 @@ def plot_fuzzy(res: SimulationResult, path: Path) -> None:
 
 
 def dt_study(out: Path) -> None:
-    """Example 1's step-size limit (MODEL.md §7) and Example 2's convergence in dt."""
+    """Example 1's step-size limit (docs/model.md §7) and Example 2's convergence in dt."""
     lines = ["# Step-size study", "", "Generated by `afo-gym reproduce --dt-study`.", "",
              "## Example 1 (t ≤ 8 s), against RK4 at dt = 2.5e-5 s, window t ≥ 5 s", "",
              "| method | dt (s) | RMS ẽ1 | max abs(ẽ1 − ẽ1 ref) | sign(ẽ1) as ref |",
@@ -314,7 +364,7 @@ def main(argv: list[str] | None = None) -> Path:
     simulate_example2("backstepping", t_final=1e-2)
     print(f"JIT compile / cache load (first calls): {time.perf_counter() - start:.2f} s")
 
-    cases = CASES if args.quick else CASES + ALT_CASES
+    cases = CASES if args.quick else CASES + ALT_CASES + TUNED_CASES
     runs = [(case, adaptation) for case in cases for adaptation in (True, False)]
     results = {(case.key, adaptation): case.run(adaptation) for case, adaptation in
                tqdm(runs, desc="reproduce", unit="run", disable=args.no_progress)}
@@ -337,6 +387,11 @@ def main(argv: list[str] | None = None) -> Path:
     plot_comparison({c.key: results[c.key, True] for c in CASES[1:]},
                     out / "ex2_heave_comparison.png")
     plot_fuzzy(results["ex2_estimate", True], out / "ex2_fuzzy.png")
+    if not args.quick:
+        plot_tuned_example1(results["tuned_ex1", True], results["tuned_ex1", False],
+                            out / "tune_ex1_fig4c.png")
+        plot_example2(results["tuned_ex2_estimate", True], f"{TUNED_CASES[1].label}: truth "
+                      "(dotted) vs estimate", out / "tune_ex2_estimate.png")
     print(f"plotting: {time.perf_counter() - start:.2f} s")
     if args.dt_study:
         start = time.perf_counter()

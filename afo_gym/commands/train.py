@@ -5,6 +5,7 @@ Example (the documented run, see BENCHMARKS.md):
     afo-gym train --env AFO-HalfCar-v0 --algo PPO --total-timesteps 1500000 \
         --n-envs 16 --seed 0 --out runs/ppo_estimate \
         --env-kwargs '{"road": "iso8608", "road_class": "C", "speed": 20.0}'
+    afo-gym train --seeds 0,1,2 --backend ray --workers 2 ...   # three seeds on Ray
 
 Writes into ``--out``: ``model.zip`` (loadable with ``PPO.load`` etc.), ``vecnormalize.pkl``,
 ``settings.json`` (every setting), ``checkpoints/``, ``best/`` (EvalCallback),
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing as mp
 import time
 from pathlib import Path
 
@@ -24,6 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from afo_gym.commands import command_parser, load_sb3
+from afo_gym.commands.tune import BACKENDS, ray_session
 
 #: The algorithms of :data:`agents.sb3.ALGOS` (named here so that ``--help`` needs no SB3).
 ALGO_NAMES = ("PPO", "SAC", "TD3")
@@ -39,6 +42,19 @@ def parser() -> argparse.ArgumentParser:
                    help="elements of the native vector env stepped together")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the policy and the training envs (evaluation: seed + 10000)")
+    p.add_argument("--seeds", type=_seed_list, default=None,
+                   help="comma-separated seeds (e.g. 0,1,2), one run each, into OUT/seed_<s> "
+                        "(overrides --seed)")
+    p.add_argument("--backend", choices=BACKENDS, default="process",
+                   help="what runs the --seeds runs: this process one after another, or a "
+                        "process pool of --workers; or Ray tasks of one CPU each (needs the "
+                        "tune extra, pip install \"afo-gym[tune]\")")
+    p.add_argument("--workers", type=int, default=1,
+                   help="runs of --seeds at the same time (processes, or the CPUs of the local "
+                        "Ray)")
+    p.add_argument("--address", default=None,
+                   help="with --backend ray: join the Ray cluster at this address instead of "
+                        "starting one on this machine")
     p.add_argument("--observe", choices=("estimate", "true", "measurement"), default=None,
                    help="what the policy sees (overrides env_kwargs['observe']; the env's "
                         "default is the estimate)")
@@ -65,9 +81,26 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--total-timesteps and --n-envs must be >= 1")
     if not isinstance(args.env_kwargs, dict) or not isinstance(args.algo_kwargs, dict):
         p.error("--env-kwargs and --algo-kwargs must be JSON objects")
+    if args.workers < 1:
+        p.error("--workers must be >= 1")
+    if args.address and args.backend != "ray":
+        p.error("--address needs --backend ray")
+    if args.seeds and args.resume:
+        p.error("--resume continues one run: give --seed, not --seeds")
     if args.observe:
         args.env_kwargs["observe"] = args.observe
     return args
+
+
+def _seed_list(value: str) -> tuple[int, ...]:
+    try:
+        seeds = tuple(dict.fromkeys(int(v) for v in value.split(",") if v.strip()))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds must be comma-separated integers, got "
+                                         f"{value!r}") from None
+    if not seeds:
+        raise argparse.ArgumentTypeError("seeds: give at least one")
+    return seeds
 
 
 def default_algo_kwargs(algo: str, n_envs: int) -> dict:
@@ -106,6 +139,37 @@ def plot_learning_curve(out: Path) -> None:
 
 def main(argv: list[str] | None = None) -> Path:
     args = parse_args(argv)
+    if args.seeds is None:
+        return train(args)
+    runs = [argparse.Namespace(**{**vars(args), "seed": seed, "seeds": None,
+                                  "out": args.out / f"seed_{seed}",
+                                  "no_progress": args.no_progress or args.workers > 1
+                                  or args.backend == "ray"})
+            for seed in args.seeds]
+    bar = tqdm(total=len(runs), desc="train seeds", unit="run", disable=args.no_progress)
+    if args.backend == "ray":
+        with ray_session("train", args.address, args.workers) as ray:
+            task = ray.remote(num_cpus=1)(train)
+            pending = [task.remote(run) for run in runs]
+            while pending:
+                done, pending = ray.wait(pending)
+                ray.get(done)
+                bar.update(len(done))
+    elif args.workers > 1:
+        with mp.get_context("spawn").Pool(args.workers) as pool:
+            for _ in pool.imap_unordered(train, runs):
+                bar.update()
+    else:
+        for run in runs:
+            train(run)
+            bar.update()
+    bar.close()
+    print(f"trained seeds {list(args.seeds)} -> {args.out}/seed_<s>")
+    return args.out
+
+
+def train(args: argparse.Namespace) -> Path:
+    """One training run of the parsed ``args`` (a single seed) into ``args.out``."""
     sb3 = load_sb3("train")
     import torch
     from stable_baselines3.common.callbacks import (
