@@ -29,9 +29,15 @@ def test_fine_step_divides_the_period_inside_the_stable_step():
 
 def test_report_says_met_only_below_the_targets():
     rows = [{"kappa": "T1.5", "alias": "sliding-arctan", "smooth": True, "example1": 0.005,
-             "example2_passive": 0.001, "bump": 0.03, "met": False},
+             "example1_reference": "rk4", "example2_passive": 0.001, "bump": 0.03,
+             "met": False},
+            {"kappa": "T1.4", "alias": "sliding-sinh", "smooth": True, "example1": 0.004,
+             "example1_reference": "imex", "example2_passive": 0.001, "bump": 0.01,
+             "met": True},
             {"kappa": "T2.1", "alias": "pure-sign", "smooth": False, "rms_change": 0.02,
              "flips_rk4": 90.0, "flips_imex": 2.0, "met": True}]
     text = bench_imex.tables(rows, ["bump"])
     assert "| T1.5 | sliding-arctan | 0.50% | 0.10% | 3.00% | NO |" in text
     assert "| T2.1 | pure-sign | 2.0% | 90.0 | 2.0 | yes |" in text
+    assert "| T1.4 | sliding-sinh | 0.40%† | 0.10% | 1.00% | yes |" in text  # IMEX reference
+    assert "† sinh" in text

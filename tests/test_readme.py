@@ -1,5 +1,6 @@
-"""The README's Python examples run as printed (every ```python block that starts with an
-import; the others are excerpts of files that are tested where they live)."""
+"""The README's Python examples of afo-gym run as printed: every ```python block that starts
+with an import and reads ``info[...]`` (the torchrl and skrl ones are run by
+tests/test_conventions.py; the others are excerpts of files tested where they live)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 BLOCKS = [b for b in re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
-          if b.startswith(("import ", "from "))]
+          if b.startswith(("import ", "from ")) and "info[" in b]
 
 
 def test_the_readme_has_runnable_examples():

@@ -7,9 +7,10 @@ step and by explicit RK4 at a step well inside RK4's stability limit, and compar
 
 * **Smooth κ** — the largest deviation of each estimate, over the run, as a fraction of that
   estimate's range (target < 2 %), on the paper's cases (Example 1 with IMEX at 10 ms against
-  RK4 at ¼ of its stable step ≤ 1e-4 s; Example 2 passive on the bump with IMEX at 2.5 ms)
-  and on the benchmark's scenarios (AFO-HalfCar-v0, law (46) fed x̂, IMEX at 2.5 ms against
-  RK4 at ¼ of the stable step, both with the 5 ms zero-order hold of the env).
+  RK4 at ¼ of its stable step ≤ 1e-4 s, or IMEX at 1e-4 s for the sinh terms, which no
+  explicit step integrates from the paper's initial error; Example 2 passive on the bump with
+  IMEX at 2.5 ms) and on the benchmark's scenarios (AFO-HalfCar-v0, law (46) fed x̂, IMEX at
+  2.5 ms against RK4 at ¼ of the stable step, both with the 5 ms zero-order hold of the env).
 * **Sign and power terms** — against RK4 at 1e-5 s: the RMS estimation error of the
   unmeasured (velocity) states (target within 10 %) and the sign flips of ẽ1 per second
   (target: ≥ 10× fewer where RK4 chatters).
@@ -64,9 +65,13 @@ def example1(kid: str) -> dict[str, Any]:
     fine = FINE_DT if not np.isfinite(obs.stable_step()) else _fine_step(
         obs.stable_step(), 1e-2, 1e-4)
     ref = simulate_example1(kappa=kid, dt=fine, record_every=int(round(1e-2 / fine)))
+    reference = "rk4"
+    if ref.status != Status.OK:  # sinh: no explicit step is stable from the paper's x̂(0)
+        ref = simulate_example1(kappa=kid, dt=1e-4, method="imex", record_every=100)
+        reference = "imex"
     res = simulate_example1(kappa=kid, dt=1e-2, method="imex", record_every=1)
     n = min(len(ref.t), len(res.t))
-    return {"deviation": _deviation(res.x_hat[:n], ref.x_hat[:n]),
+    return {"deviation": _deviation(res.x_hat[:n], ref.x_hat[:n]), "reference": reference,
             "ok": res.status == Status.OK and ref.status == Status.OK}
 
 
@@ -100,7 +105,8 @@ def bench_kappa(kid: str, scenarios: list[str], seeds: list[int]) -> dict[str, A
     row: dict[str, Any] = {"kappa": kid, "alias": variant.alias, "smooth": smooth}
     if smooth:
         fine = _fine_step(obs.stable_step(), ENV_DT, 5e-4)  # divides the control period too
-        row["example1"] = example1(kid)["deviation"]
+        ex1 = example1(kid)
+        row["example1"], row["example1_reference"] = ex1["deviation"], ex1["reference"]
         _, ref, _ = passive_bump(kid, fine, "rk4")
         _, est, _ = passive_bump(kid, ENV_DT, "imex")
         row["example2_passive"] = _deviation(est, ref)
@@ -136,8 +142,13 @@ def tables(rows: list[dict[str, Any]], scenarios: list[str]) -> str:
            f"Smooth κ: largest deviation of an estimate / its range, IMEX at the control-rate "
            f"step against RK4 at ¼ of its stable step (target < {MAX_DEVIATION:.0%}).", "",
            "| κ | alias | " + " | ".join(cols) + " | met |", "|" + "---|" * (len(cols) + 3)]
-    out += [f"| {r['kappa']} | {r['alias']} | " + " | ".join(f"{r[c]:.2%}" for c in cols)
-            + f" | {'yes' if r['met'] else 'NO'} |" for r in smooth]
+    out += [f"| {r['kappa']} | {r['alias']} | " + " | ".join(
+        f"{r[c]:.2%}" + ("†" if c == "example1" and r["example1_reference"] == "imex" else "")
+        for c in cols) + f" | {'yes' if r['met'] else 'NO'} |" for r in smooth]
+    if any(r["example1_reference"] == "imex" for r in smooth):
+        out += ["", "† sinh: from the paper's x̂(0) (ẽ1 = 0.5, k_o ẽ1 clipped at 30) κ's slope "
+                "reaches μ k_o cosh 30 ≈ 5e15 and no explicit step is stable (RK4 at 1e-4 s "
+                "diverges): the reference is IMEX at 1e-4 s."]
     out += ["", f"Sign and power terms: IMEX at {ENV_DT * 1e3:g} ms against RK4 at "
             f"{FINE_DT:g} s, Example 2 passive on the bump (target: RMS velocity errors within "
             f"{MAX_RMS_CHANGE:.0%}; ẽ1 sign flips ≥ {MIN_FLIP_FACTOR:g}× fewer where RK4 "
