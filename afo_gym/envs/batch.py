@@ -53,6 +53,7 @@ from numba.extending import overload
 
 from afo_gym import plugins
 from afo_gym._checks import check_choice, check_keywords, check_number
+from afo_gym.bundle import bundle
 from afo_gym.control import Controller
 from afo_gym.integrators import METHODS
 from afo_gym.observer import ObserverConfig
@@ -436,7 +437,7 @@ class EpisodeBatch:
         self._action_shape = (self.n, task.plant.n_inputs)
         # The step kernel, its thread split and its arguments that change only at a reset.
         self._threads = numba.get_num_threads() if self.sim.parallel else 0
-        self._state: tuple | None = None
+        self._bundle: Any = None
         # info of one row: one itemgetter over the row, then the int and bool entries typed.
         self._row_names = [name for name, *_ in self._layout]
         self._row_get = operator.itemgetter(*(slice(lo, hi) if kind == _VEC else lo
@@ -468,7 +469,7 @@ class EpisodeBatch:
             self.started[sel] = True
             self.measurement[sel] = self.sim.outputs[sel]
             self.reference[sel] = self.task.reference(self.sim.t[sel])
-            self._state = None  # a reset may replace the simulator's road table
+            self._bundle = None  # a reset may replace the simulator's road table
         return self.observation()
 
     def observation(self) -> np.ndarray:
@@ -537,20 +538,17 @@ class EpisodeBatch:
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
         """One call of the compiled step (``substeps`` 0: no integration) on this batch."""
         sim = self.sim
-        if self._state is None:
-            self._state = sim.state_args()
+        if self._bundle is None:  # (again after a reset: it may replace the road table)
+            self._bundle = bundle(
+                (sim.plant.tag, self.task.tag, _HOLD.spec.tag),
+                (sim.model_args(), sim.state_args(), self._stats, self._scratch, sim._work),
+                (self._force, self._noise, self._episode, self._task_args), self._threads)
         table = np.empty((self.n, self._width))
         obs = np.empty((self.n, self.observation_space_dim), np.float32)
         terminated = np.empty(self.n, bool)
-        args = (sim.plant.tag, self.task.tag, _HOLD.spec.tag, sim.model_args(), self._state,
-                (self._force, self._noise, act), self._stats, substeps, a,
-                self._episode, self._task_args, (table, obs, terminated), self._scratch)
-        if self._threads:
-            ok = sim.kernel(("step", self._threads), _step_parallel, self._threads, *args,
-                            sim._work)(self._threads, *args, sim._work)
-        else:
-            ok = sim.kernel(("step",), _step_serial, *args)(*args)
-        return obs, terminated, table, ok
+        args = (self._bundle, substeps, a, act, table, obs, terminated)
+        kernel = _step_bundle_parallel if self._threads else _step_bundle
+        return obs, terminated, table, sim.kernel(("step",), kernel, *args)(*args)
 
     @property
     def info_names(self) -> list[str]:
@@ -699,6 +697,25 @@ def _step_serial(plant_tag, task_tag, ctrl_tag, model, state, inputs, stats, sub
     _step_range(0, action.shape[0], 0, plant_tag, task_tag, ctrl_tag, model, state, inputs,
                 stats, substeps, action, episode, task_args, out, scratch)
     return True
+
+
+@njit(cache=True)
+def _step_bundle(b, substeps, action, active, table, obs, terminated):
+    """:func:`_step_serial` with the fixed arguments from the bundle ``b``
+    (:mod:`afo_gym.bundle`)."""
+    tags, sim, front = b.tags, b.sim, b.front
+    return _step_serial(tags[0], tags[1], tags[2], sim[0], sim[1], (front[0], front[1], active),
+                        sim[2], substeps, action, front[2], front[3], (table, obs, terminated),
+                        sim[3])
+
+
+@njit(cache=True)
+def _step_bundle_parallel(b, substeps, action, active, table, obs, terminated):
+    """:func:`_step_parallel` over ``b.substeps`` threads (the bundle's thread count)."""
+    tags, sim, front = b.tags, b.sim, b.front
+    return _step_parallel(b.substeps, tags[0], tags[1], tags[2], sim[0], sim[1],
+                          (front[0], front[1], active), sim[2], substeps, action, front[2],
+                          front[3], (table, obs, terminated), sim[3], sim[4])
 
 
 @njit(cache=True, parallel=True, _nrt=False)

@@ -9,8 +9,8 @@ core integrate the observer (eq. 10) and its PI law (eq. 40) over ``substeps`` s
 ``dt`` with both held, and write the agent's view of x̂ and the ``info`` columns.
 
 Per-call cost is dominated by handing arrays to compiled code, so the simulator's argument
-tuples travel in one :class:`Bundle` (a numba StructRef) built once per reset, not as ~25
-arrays per step.  Nothing here imports Gymnasium.
+tuples travel in one :class:`~afo_gym.bundle.Bundle` (a numba StructRef) built once per
+reset, not as ~25 arrays per step.  Nothing here imports Gymnasium.
 
 Item tables (int64 rows ``(kind, i0, i1)``): a measurement or true-state entry is ``obs[i0]``
 (``ITEM_INDEX``), the angle ``atan2(obs[i1], obs[i0])`` (``ITEM_ANGLE``) or the user's
@@ -22,11 +22,10 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from numba import njit, types
-from numba.experimental import structref
-from numba.extending import overload
+from numba import njit
 
 from afo_gym._checks import check_number
+from afo_gym.bundle import Bundle, bundle
 from afo_gym.control import Controller
 from afo_gym.integrators import METHODS
 from afo_gym.observer import ObserverConfig
@@ -62,50 +61,6 @@ def control_steps(observer: ObserverConfig, method: str, period: float,
             raise ValueError(f"control_period ({period}) must be a whole number of dt ({dt})")
     substeps = max(1, int(np.ceil(period / dt - 1e-9)))
     return period / substeps, substeps
-
-
-# ---------------------------------------------------------------------------------------------
-# The bundle: the simulator's argument tuples and the front end's tables, one object
-
-
-@structref.register
-class BundleType(types.StructRef):
-    def preprocess_fields(self, fields):
-        return tuple((name, types.unliteral(typ)) for name, typ in fields)
-
-
-class Bundle(structref.StructRefProxy):
-    """What one compiled call needs besides the per-step arrays (built by :func:`_bundle`)."""
-
-
-structref.define_boxing(BundleType, Bundle)
-
-
-def _new_bundle(tags, sim, front, substeps):  # pragma: no cover - compiled only
-    raise TypeError("_new_bundle is only callable from compiled code")
-
-
-@overload(_new_bundle)
-def _new_bundle_impl(tags, sim, front, substeps):
-    typ = BundleType([("tags", tags), ("sim", sim), ("front", front),
-                      ("substeps", types.int64)])
-
-    def impl(tags, sim, front, substeps):
-        b = structref.new(typ)
-        b.tags = tags
-        b.sim = sim
-        b.front = front
-        b.substeps = substeps
-        return b
-    return impl
-
-
-@njit(cache=True)
-def _bundle(tags, sim, front, substeps):
-    """A :class:`Bundle` of the (plant, controller) tags, the simulator's (model, state,
-    inputs, outputs) and the front end's (items, wrap, states, view, action bounds, view
-    bounds, y, truth, measured)."""
-    return _new_bundle(tags, sim, front, substeps)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -298,7 +253,7 @@ class ObserverBank:
         self._bound = model + state
         simargs = (model, state, (self._u, self._noise, self._active),
                    (np.zeros((0, self.n, 0)), self._theta_norm, self._f_hat))
-        self._bundle = _bundle((sim.plant.tag, _HOLD.spec.tag), simargs, self._front,
+        self._bundle = bundle((sim.plant.tag, _HOLD.spec.tag), simargs, self._front,
                                self.substeps)
         args = (self._bundle, np.zeros((self.n, 1)), np.zeros((self.n, 1)),
                 np.zeros((self.n, 1)), 0, self._all, np.zeros((self.n, 1), np.float32),
