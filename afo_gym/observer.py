@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 from scipy.linalg import solve_continuous_lyapunov
 
+from afo_gym._checks import check_number
 from afo_gym.fuzzy import FuzzyGrid
 
 __all__ = ["KAPPAS", "KAPPA_ALIASES", "KappaVariant", "ObserverConfig", "kappa", "kappa_id",
@@ -404,3 +405,43 @@ class ObserverConfig:
         for i, n in enumerate(self.orders):
             out[i, :n] = gain_vector(n, self.k)
         return out
+
+
+#: The range a numeric design override must lie in (a smaller ε₀, μ or k_o would underflow
+#: inside the corrective term's solve; the rest, e.g. k > 1, is ObserverConfig's check).
+MIN_OBSERVER_SETTING, MAX_OBSERVER_SETTING = 1e-12, 1e9
+
+
+@dataclass(frozen=True, kw_only=True)
+class DesignSettings:
+    """The observer design of eq. (10) and (40) as keyword overrides, the part every front end
+    (env, wrapper) shares: None keeps the default design's value, which lives in one place
+    (a plant's ``default_observer``, or :class:`ObserverConfig`'s defaults).  Numbers must
+    lie in [:data:`MIN_OBSERVER_SETTING`, :data:`MAX_OBSERVER_SETTING`]."""
+
+    kappa: str | None = None
+    k: float | None = None
+    mu: float | None = None
+    k_o: float | None = None
+    eps0: float | None = None
+    p: float | None = None
+    c1: float | None = None
+    c2: float | None = None
+    sigma: float | None = None
+    adaptation: bool | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("k", "mu", "k_o", "eps0", "p", "c1", "c2", "sigma"):
+            value = getattr(self, name)
+            if value is not None:
+                check_number(name, value, MIN_OBSERVER_SETTING, MAX_OBSERVER_SETTING,
+                             strict=False)
+        if not (self.kappa is None or isinstance(self.kappa, str)):
+            raise ValueError(f"kappa must be a corrective term's id or alias (a str), got "
+                             f"{self.kappa!r}")
+
+    def observer_kwargs(self) -> dict[str, object]:
+        """The design settings given (not None), for :class:`ObserverConfig` (which validates
+        them together)."""
+        return {n: getattr(self, n) for n in ObserverConfig.design_names()
+                if getattr(self, n, None) is not None}

@@ -56,7 +56,7 @@ from afo_gym._checks import check_choice, check_keywords, check_number
 from afo_gym.bundle import bundle
 from afo_gym.control import Controller
 from afo_gym.integrators import METHODS
-from afo_gym.observer import ObserverConfig
+from afo_gym.observer import DesignSettings, ObserverConfig
 from afo_gym.plants.base import PlantSpec
 from afo_gym.sim import Simulator, Status, _advance_range, output_index
 
@@ -72,7 +72,7 @@ INFO_LIMIT = 1e300
 #: noise (units of y), initial-state spread (multiples of the env's scales), weights and
 #: penalties, the observer's gains and PI constants, the control period (s).
 MAX_FORCE, MAX_NOISE_STD, MAX_INIT_STATE_STD, MAX_WEIGHT = 1e7, 1e3, 100.0, 1e6
-MIN_OBSERVER_SETTING, MAX_OBSERVER_SETTING, MAX_CONTROL_PERIOD = 1e-12, 1e9, 1.0
+MAX_CONTROL_PERIOD = 1.0
 
 _S = TypeVar("_S")
 
@@ -93,7 +93,7 @@ def settings_dataclass(cls: type[_S]) -> type[_S]:
 
 
 @settings_dataclass
-class EnvSettings:
+class EnvSettings(DesignSettings):
     """Keyword arguments every env takes: observation, timing, force scale, noise, observer.
 
     The observer's design settings default to None: the plant's own design (the paper's),
@@ -113,17 +113,6 @@ class EnvSettings:
     noise_std: float = 0.0
     init_state_std: float = 0.0
     termination_penalty: float = 10.0
-    kappa: str | None = None
-    k: float | None = None
-    mu: float | None = None
-    k_o: float | None = None
-    eps0: float | None = None
-    p: float | None = None
-    c1: float | None = None
-    c2: float | None = None
-    sigma: float | None = None
-    adaptation: bool | None = None
-
     def __post_init__(self) -> None:
         check_choice("observe", self.observe, OBSERVE_MODES)
         if self.method is not None:
@@ -138,21 +127,7 @@ class EnvSettings:
         for name, high in (("noise_std", MAX_NOISE_STD), ("init_state_std", MAX_INIT_STATE_STD),
                            ("termination_penalty", MAX_WEIGHT)):
             check_number(name, getattr(self, name), 0.0, high, strict=False)
-        for name in ("k", "mu", "k_o", "eps0", "p", "c1", "c2", "sigma"):
-            value = getattr(self, name, None)
-            if value is not None:  # the rest (k > 1): ObserverConfig
-                check_number(name, value, MIN_OBSERVER_SETTING, MAX_OBSERVER_SETTING,
-                             strict=False)
-        if not (self.kappa is None or isinstance(self.kappa, str)):
-            raise ValueError(f"kappa must be a corrective term's id or alias (a str), got "
-                             f"{self.kappa!r}")
-
-    def observer_kwargs(self) -> dict[str, Any]:
-        """The observer design settings given (not None) among these (validated by
-        :class:`~afo_gym.observer.ObserverConfig`)."""
-        own = {f.name for f in fields(self)}
-        return {n: getattr(self, n) for n in ObserverConfig.design_names()
-                if n in own and getattr(self, n) is not None}
+        super().__post_init__()
 
 
 #: The most integration steps an env takes per control period (beyond: a clear error).

@@ -24,7 +24,7 @@ from gymnasium import spaces
 from afo_gym._checks import UnexpectedKeywordError, check_keywords, check_number
 from afo_gym.fuzzy import FuzzyGrid, TriangularPartition
 from afo_gym.integrators import METHODS
-from afo_gym.observer import ObserverConfig
+from afo_gym.observer import DesignSettings, ObserverConfig
 from afo_gym.wrappers import core
 from afo_gym.wrappers.core import ObserverBank
 
@@ -97,7 +97,7 @@ def _per_item(name: str, value: Any, size: int, kind: type) -> tuple:
 
 
 @dataclass(frozen=True)
-class ObserverSettings:
+class ObserverSettings(DesignSettings):
     """Every keyword of :class:`~afo_gym.wrappers.AdaptiveFuzzyObserver` (see its docstring).
 
     The design settings (κ, k, μ, k_o, ε₀, p, c₁, c₂, σ, adaptation, θ₀, divergence bound)
@@ -116,16 +116,6 @@ class ObserverSettings:
     control_period: float | None = None
     dt: float | None = None
     method: str = "rk4"
-    kappa: str | None = None
-    k: float | None = None
-    mu: float | None = None
-    k_o: float | None = None
-    eps0: float | None = None
-    p: float | None = None
-    c1: float | None = None
-    c2: float | None = None
-    sigma: float | None = None
-    adaptation: bool | None = None
     theta0: np.ndarray | None = None
     divergence_bound: float | None = None
 
@@ -151,11 +141,7 @@ class ObserverSettings:
             check_number("control_period", self.control_period, 0.0)
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {list(METHODS)}, got {self.method!r}")
-
-    def observer_kwargs(self) -> dict[str, Any]:
-        """The observer design settings given (not None), for :class:`ObserverConfig`."""
-        return {n: getattr(self, n) for n in ObserverConfig.design_names()
-                if getattr(self, n, None) is not None}
+        super().__post_init__()
 
 
 def settings_from_kwargs(owner: str, kwargs: dict[str, Any]) -> ObserverSettings:
