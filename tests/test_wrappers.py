@@ -414,3 +414,90 @@ def test_vector_wrapper_over_a_native_vector_env_equals_single_wrappers():
                 pending = term or trunc
             single.append(obs)
         np.testing.assert_array_equal(np.array(vec)[:, i], np.array(single))
+
+
+# --- the wrapper's observer against eq. (10) and (40) written out by hand -----------------------
+
+
+class TwoCarts(gym.Env):
+    """Two unit masses, ẍ1 = u, ẍ2 = −u/2, observed as [x1, v1, x2, v2] (two chains)."""
+
+    dt = 0.02
+
+    def __init__(self) -> None:
+        self.observation_space = spaces.Box(np.array([-10, -5, -10, -5], np.float32),
+                                            np.array([10, 5, 10, 5], np.float32))
+        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x = np.array([0.3, 0.8, -0.4, -0.5])
+        return self.x.astype(np.float32), {}
+
+    def step(self, action):
+        u = float(np.clip(action[0], -1, 1))
+        v1, v2 = self.x[1] + u * self.dt, self.x[3] - 0.5 * u * self.dt
+        self.x = np.array([self.x[0] + v1 * self.dt, v1, self.x[2] + v2 * self.dt, v2])
+        return self.x.astype(np.float32), 0.0, False, False, {}
+
+
+def test_one_control_period_is_substeps_euler_steps_of_eq10_and_eq40_with_y_and_u_held():
+    """The sampled-data observer (module docstring of afo_gym.wrappers.core): over a control
+    period of 4 Euler steps, with y = the newest measurement [x1, x2] and u = the action
+    clipped to the action space held,
+
+        x̂˙ = A x̂ + B θᵀψ(η̂) − L κ(ẽ1),  ẽ1 = x̂1 − y,  L = [2k, k²],  κ = T1.1   (eq. 10)
+        θ = (I − c₂ẽ1ψ)/(1 + c₂σ),  İ = −σc₁θ − c₁ẽ1ψ                        (eq. 40)
+
+    with η̂ = [x̂, u]; x̂(0) = [y1, 0, y2, 0] (ẽ1(0) = 0, so I(0) = (1 + c₂σ)θ₀ = 0).  The
+    u universe is wider than the action space, so an unclipped action would change ψ."""
+    k, c1, c2, sigma, h = 5.0, 20.0, 2.0, 0.1, 0.005
+    env = AdaptiveFuzzyObserver(TwoCarts(), measure=[0, 2], orders=(2, 2), state=[0, 1, 2, 3],
+                                universes=[None, None, None, None, (-3.0, 3.0)], method="euler",
+                                dt=h, kappa="T1.1", k=k, c1=c1, c2=c2, sigma=sigma)
+    obs_cfg, bank = env.observer, env.get_wrapper_attr("front").bank
+    assert bank.substeps == 4
+    _, info = env.reset(seed=0)
+    first = env.unwrapped.x.astype(np.float32).astype(np.float64)  # what the wrapper read
+    y = first[[0, 2]]
+    xh = np.array([y[0], 0.0, y[1], 0.0])
+    np.testing.assert_array_equal(bank.x_hat[0], xh)
+    np.testing.assert_array_equal(info["estimation_error"], xh - first)
+    I = np.zeros((2, obs_cfg.grid.n_rules))
+    L = np.array([2 * k, k**2])
+    for action in (2.0, -0.7, 1.5, -4.0):
+        view, _, _, _, info = env.step(np.array([action], np.float32))
+        obs = env.unwrapped.x.astype(np.float32).astype(np.float64)
+        y = obs[[0, 2]]
+        u = np.array([np.clip(action, -1.0, 1.0)])
+        for _ in range(4):
+            psi = obs_cfg.grid.psi(np.concatenate([xh, u])[list(obs_cfg.eta_index)][None])[0]
+            e1 = xh[[0, 2]] - y
+            theta = (I - c2 * e1[:, None] * psi[None, :]) / (1 + c2 * sigma)
+            fhat = theta @ psi
+            dxh = np.array([xh[1], fhat[0], xh[3], fhat[1]]) - np.concatenate(
+                [L * e1[0], L * e1[1]])
+            dI = -sigma * c1 * theta - c1 * e1[:, None] * psi[None, :]
+            xh, I = xh + h * dxh, I + h * dI
+        np.testing.assert_allclose(bank.x_hat[0], xh, rtol=1e-9, atol=1e-11)  # s·J rounding
+        np.testing.assert_allclose(info["estimation_error"], xh - obs, rtol=1e-9, atol=1e-11)
+        np.testing.assert_array_equal(view, bank.x_hat[0].astype(np.float32))  # sees x̂
+    assert np.abs(I).max() > 1e-3  # θ moved: the law's terms were exercised
+    assert abs(xh[3] - first[3]) > 0.05  # and the second chain's estimate
+
+
+def test_angles_are_continued_to_within_pi_of_the_last_both_ways():
+    """θ_k = θ_{k−1} + ((atan2(sin, cos) − θ_{k−1} + π) mod 2π) − π: Pendulum-v1 keeps its
+    angle unwrapped, so under random torques (swinging both ways) the wrapper's true state
+    (from the observation's cos and sin) is the env's own angle at every step."""
+    env = gym.make("AFO-Pendulum-v0")
+    acts = np.random.default_rng(4).uniform(-1, 1, (120, 1)).astype(np.float32)
+    out = rollout(env, acts, seed=3)
+    assert len(out) == 121
+    theta = np.array([info["state"][0] for _, info in out])
+    assert (np.diff(theta) < 0).any() and (np.diff(theta) > 0).any()  # both directions
+    env2 = gym.make("AFO-Pendulum-v0")
+    env2.reset(seed=3)
+    for k, a in enumerate(acts):
+        env2.step(a)
+        assert theta[k + 1] == pytest.approx(env2.unwrapped.state[0], abs=1e-5)

@@ -423,9 +423,9 @@ class EpisodeBatch:
     def seed(self, i: int, seed: int | None) -> None:
         self.rngs[i] = seeding.np_random(seed)[0]
 
-    def reset(self, mask: np.ndarray | None = None) -> np.ndarray:
-        """Start new episodes for the elements in ``mask`` (all by default); returns obs.
-        :meth:`evaluate` gives their ``info`` table."""
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Start new episodes for the elements in ``mask`` (all by default); :meth:`evaluate`
+        gives their observations and ``info`` table."""
         sel = np.arange(self.n) if mask is None else np.flatnonzero(mask)
         if sel.size:
             eps = [self.task.sample_episode(self.rngs[i], self._road_horizon) for i in sel]
@@ -445,18 +445,6 @@ class EpisodeBatch:
             self.measurement[sel] = self.sim.outputs[sel]
             self.reference[sel] = self.task.reference(self.sim.t[sel])
             self._bundle = None  # a reset may replace the simulator's road table
-        return self.observation()
-
-    def observation(self) -> np.ndarray:
-        """The observation of every element: x̂ (default), y or x, less the reference,
-        clipped to the bounds."""
-        mode = self.task.observe
-        if mode == "measurement":
-            src = self.measurement - self.reference[:, self.task.plant.output_index]
-        else:
-            src = (self.sim.x_hat if mode == "estimate" else self.sim.x) - self.reference
-        high = self.task.obs_high
-        return np.clip(src, -high, high).astype(np.float32)
 
     def check_action(self, action: Any) -> np.ndarray:
         """``action`` as a C float64 array of shape (n, m), or ValueError: a wrong shape, a
