@@ -12,6 +12,7 @@ from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 
 class UnexpectedKeywordError(TypeError, ValueError):
@@ -80,3 +81,14 @@ def as_batch(v: Any, n: int, width: int, name: str) -> np.ndarray:
         raise ValueError(f"{name} must be finite")
     flags = v.flags  # one compiled signature of the kernels that take it
     return v if flags.c_contiguous and flags.writeable else v.copy()
+
+
+@njit(cache=True, _nrt=False)
+def all_finite(a):
+    """Whether every entry of the 2-D array ``a`` is finite (compiled: cheaper than numpy's for
+    a few values, and callable from compiled code)."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if not np.isfinite(a[i, j]):
+                return False
+    return True

@@ -30,16 +30,20 @@ class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
         return text
 
 
-def command_parser(module: str, doc: str | None) -> argparse.ArgumentParser:
+def command_parser(module: str, doc: str | None, progress: bool = True
+                   ) -> argparse.ArgumentParser:
     """The parser of the command module named ``module`` (its ``__name__``): ``prog``
     ``afo-gym <command>``, the module docstring as description, defaults shown in ``--help``,
-    and ``--out DIR`` defaulting to ``results/<command>`` under the current directory."""
+    ``--out DIR`` defaulting to ``results/<command>`` under the current directory, and (with
+    ``progress``) ``--no-progress``."""
     name = module.rsplit(".", 1)[-1]
     p = argparse.ArgumentParser(prog=f"afo-gym {name.replace('_', '-')}", description=doc,
                                 formatter_class=_HelpFormatter)
     p.add_argument("--out", type=Path, default=Path("results", name), metavar="DIR",
                    help="folder to write into (created if missing; a relative path is taken "
                         "from the current directory)")
+    if progress:
+        p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 

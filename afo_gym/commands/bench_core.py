@@ -168,7 +168,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--cold-jit", action="store_true",
                    help="also time a compile from an empty numba cache (in a subprocess; "
                         "about a minute)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 

@@ -124,7 +124,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--ppo", action="store_true",
                    help="also time SB3 PPO learning on AFO-HalfCar-v0 against Pendulum-v1 "
                         "(needs the sb3 extra; 4096 steps per figure and round)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 

@@ -169,7 +169,6 @@ def parser() -> argparse.ArgumentParser:
                    default=["bump", "iso_C_25", "mass_1.2"],
                    help=f"benchmark scenarios for the smooth κ (of {list(SCENARIOS)})")
     p.add_argument("--seeds", type=int, default=2, help="episodes per scenario: seeds 0..N-1")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 

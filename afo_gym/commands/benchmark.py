@@ -516,7 +516,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None,
                    help="with --backend ray: join the Ray cluster at this address ('auto', "
                         "'ray://host:10001') instead of starting one on this machine")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 

@@ -57,7 +57,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=3, help="episodes per row: seeds 0..N-1")
     p.add_argument("--max-episode-steps", type=int, default=None,
                    help="cut every episode after this many steps (default: the env's length)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 

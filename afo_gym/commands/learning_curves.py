@@ -22,7 +22,7 @@ from afo_gym.commands import command_parser  # noqa: E402
 
 
 def parser() -> argparse.ArgumentParser:
-    p = command_parser(__name__, __doc__)
+    p = command_parser(__name__, __doc__, progress=False)
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN",
                    help="folders written by afo-gym train (each with evaluations.npz)")
     p.add_argument("--baseline", type=float, default=None, help="a return to draw as a line")

@@ -350,7 +350,6 @@ def parser() -> argparse.ArgumentParser:
                         "minute)")
     p.add_argument("--quick", action="store_true",
                    help="only the paper's cases: no NOT PAPER runs (a first look, or a test)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 

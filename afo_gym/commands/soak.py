@@ -147,7 +147,6 @@ def parser() -> argparse.ArgumentParser:
                    help="check info for non-finite values every this many steps")
     p.add_argument("--smoke", action="store_true",
                    help=f"{SMOKE_STEPS} env-steps per env and front end (CI)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 

@@ -70,7 +70,6 @@ def parser() -> argparse.ArgumentParser:
                    help="save a checkpoint every this many total env steps")
     p.add_argument("--resume", type=Path, default=None, metavar="DIR",
                    help="continue the run saved in this folder (model + normalisation)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 

@@ -486,7 +486,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--smoke", action="store_true",
                    help="3 tiny trials (Example 1: 5.5 s runs; half-car: 200 steps, 1 seed) "
                         "for tests: seconds plus ray.init")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 

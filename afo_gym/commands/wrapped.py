@@ -301,7 +301,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--bench-steps", type=int, default=100, help="bench: steps per round")
     p.add_argument("--smoke", action="store_true",
                    help="seconds: one seed, a few steps, short episodes; then report and bench")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 

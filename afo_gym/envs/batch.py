@@ -52,7 +52,7 @@ from numba import njit, prange
 from numba.extending import overload
 
 from afo_gym import plugins
-from afo_gym._checks import check_choice, check_keywords, check_number
+from afo_gym._checks import all_finite, check_choice, check_keywords, check_number
 from afo_gym.bundle import bundle
 from afo_gym.control import Controller
 from afo_gym.integrators import METHODS
@@ -540,15 +540,6 @@ class EpisodeBatch:
 
 
 @njit(cache=True, _nrt=False)
-def _actions_finite(a):
-    for bi in range(a.shape[0]):
-        for j in range(a.shape[1]):
-            if not np.isfinite(a[bi, j]):
-                return False
-    return True
-
-
-@njit(cache=True, _nrt=False)
 def _saturate(row, n):
     """Replace the non-finite values of ``row[:n]`` by ±INFO_LIMIT (NaN: −); whether any
     was."""
@@ -655,7 +646,7 @@ def _step_serial(plant_tag, task_tag, ctrl_tag, model, state, inputs, stats, sub
                  episode, task_args, out, scratch):
     """:func:`_step_range` over the whole batch; False (nothing changed) if an action is not
     finite."""
-    if not _actions_finite(action):
+    if not all_finite(action):
         return False
     _step_range(0, action.shape[0], 0, plant_tag, task_tag, ctrl_tag, model, state, inputs,
                 stats, substeps, action, episode, task_args, out, scratch)
@@ -686,7 +677,7 @@ def _step_parallel(n_chunks, plant_tag, task_tag, ctrl_tag, model, state, inputs
                    substeps, action, episode, task_args, out, scratch, work):
     """:func:`_step_serial` with the batch split over ``n_chunks`` threads, each with its own
     scratch row of ``work`` = (wf, wi)."""
-    if not _actions_finite(action):
+    if not all_finite(action):
         return False
     n = action.shape[0]
     for c in prange(n_chunks):

@@ -32,7 +32,7 @@ from afo_gym.observer import ObserverConfig
 from afo_gym.sim import Simulator, Status, _advance_parallel, _advance_range
 from afo_gym.wrappers.held import held_measurement_plant
 
-__all__ = ["ObserverBank", "all_finite", "control_steps", "ITEM_INDEX", "ITEM_ANGLE", "ITEM_USER",
+__all__ = ["ObserverBank", "control_steps", "ITEM_INDEX", "ITEM_ANGLE", "ITEM_USER",
            "VIEW_STATE", "VIEW_COS", "VIEW_SIN", "VIEW_OBS"]
 
 ITEM_INDEX, ITEM_ANGLE, ITEM_USER = 0, 1, 2
@@ -65,16 +65,6 @@ def control_steps(observer: ObserverConfig, method: str, period: float,
 
 # ---------------------------------------------------------------------------------------------
 # The compiled control period
-
-
-@njit(cache=True)
-def all_finite(a):
-    """Whether every entry of the 2-D array ``a`` is finite (cheaper than numpy's for a few)."""
-    for i in range(a.shape[0]):
-        for j in range(a.shape[1]):
-            if not np.isfinite(a[i, j]):
-                return False
-    return True
 
 
 @njit(cache=True, inline="always")

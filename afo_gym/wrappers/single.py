@@ -7,7 +7,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from afo_gym.wrappers.core import all_finite
+from afo_gym._checks import all_finite
 from afo_gym.wrappers.design import Front, settings_from_kwargs
 
 __all__ = ["AdaptiveFuzzyObserver"]

@@ -8,7 +8,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
-from afo_gym.wrappers.core import all_finite
+from afo_gym._checks import all_finite
 from afo_gym.wrappers.design import Front, settings_from_kwargs
 
 __all__ = ["AdaptiveFuzzyObserverVector"]
