@@ -127,7 +127,7 @@ def _move_block(Jb, block, cell, fzi, lens, rows, store):
     """Copy J's rows of ``cell`` into the lane-major ``block`` (or back, with ``store``);
     ``rows`` is scratch for their indices."""
     n = kron_rows(fzi, cell, lens, rows)
-    for g in range(0, block.shape[0], 4):  # four lanes a pass, unrolled (3-4x faster)
+    for g in range(0, block.shape[0], 4):  # four lanes a pass, unrolled: 2.5-3.5x a lane loop
         if store:
             for r in range(n):
                 jr = rows[r]
