@@ -70,7 +70,7 @@ REAL_KINDS = "fiu"
 INFO_LIMIT = 1e300
 #: Upper bounds of the common settings (module docstring of each env): force scale (N),
 #: noise (units of y), initial-state spread (multiples of the env's scales), weights and
-#: penalties, the observer's gains and PI constants, the control period (s).
+#: penalties, the control period (s); the observer's settings: :class:`DesignSettings`.
 MAX_FORCE, MAX_NOISE_STD, MAX_INIT_STATE_STD, MAX_WEIGHT = 1e7, 1e3, 100.0, 1e6
 MAX_CONTROL_PERIOD = 1.0
 
@@ -113,6 +113,7 @@ class EnvSettings(DesignSettings):
     noise_std: float = 0.0
     init_state_std: float = 0.0
     termination_penalty: float = 10.0
+
     def __post_init__(self) -> None:
         check_choice("observe", self.observe, OBSERVE_MODES)
         if self.method is not None:
@@ -505,13 +506,17 @@ class EpisodeBatch:
             self._bundle = bundle(
                 (sim.plant.tag, self.task.tag, _HOLD.spec.tag),
                 (sim.model_args(), sim.state_args(), self._stats, self._scratch, sim._work),
-                (self._force, self._noise, self._episode, self._task_args), self._threads)
+                (self._force, self._noise, self._episode, self._task_args))
         table = np.empty((self.n, self._width))
         obs = np.empty((self.n, self.observation_space_dim), np.float32)
         terminated = np.empty(self.n, bool)
         args = (self._bundle, substeps, a, act, table, obs, terminated)
-        kernel = _step_bundle_parallel if self._threads else _step_bundle
-        return obs, terminated, table, sim.kernel(("step",), kernel, *args)(*args)
+        if self._threads:
+            ok = sim.kernel(("step", self._threads), _step_bundle_parallel, self._threads,
+                            *args)(self._threads, *args)
+        else:
+            ok = sim.kernel(("step",), _step_bundle, *args)(*args)
+        return obs, terminated, table, ok
 
     @property
     def info_names(self) -> list[str]:
@@ -664,10 +669,10 @@ def _step_bundle(b, substeps, action, active, table, obs, terminated):
 
 
 @njit(cache=True)
-def _step_bundle_parallel(b, substeps, action, active, table, obs, terminated):
-    """:func:`_step_parallel` over ``b.substeps`` threads (the bundle's thread count)."""
+def _step_bundle_parallel(threads, b, substeps, action, active, table, obs, terminated):
+    """:func:`_step_parallel` over ``threads`` threads, the fixed arguments from ``b``."""
     tags, sim, front = b.tags, b.sim, b.front
-    return _step_parallel(b.substeps, tags[0], tags[1], tags[2], sim[0], sim[1],
+    return _step_parallel(threads, tags[0], tags[1], tags[2], sim[0], sim[1],
                           (front[0], front[1], active), sim[2], substeps, action, front[2],
                           front[3], (table, obs, terminated), sim[3], sim[4])
 
