@@ -27,6 +27,7 @@ import numpy as np
 from numba.extending import overload
 
 from afo_gym import plugins
+from afo_gym.observer import chain_starts
 
 __all__ = ["PlantSpec", "register_plant", "plant_spec", "PLANTS", "plant_rhs", "plant_f"]
 
@@ -89,7 +90,7 @@ class PlantSpec:
     @property
     def output_index(self) -> np.ndarray:
         """The measured states: the first state of each chain, y = [x_i, …]."""
-        return np.concatenate([[0], np.cumsum(self.orders)[:-1]]).astype(np.int64)
+        return chain_starts(self.orders)
 
     @property
     def output_names(self) -> tuple[str, ...]:
