@@ -24,6 +24,7 @@ integrator.  The time integration lives in :mod:`afo_gym.sim` (jointly with the 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -257,7 +258,7 @@ def chain_matrices(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return A, B, C
 
 
-def chain_starts(orders: tuple[int, ...]) -> np.ndarray:
+def chain_starts(orders: Sequence[int]) -> np.ndarray:
     """First state of each chain when chains of ``orders`` are stacked: the measured states."""
     return np.concatenate([[0], np.cumsum(orders)[:-1]]).astype(np.int64)
 

@@ -34,6 +34,7 @@ import numpy as np
 from tqdm import tqdm
 
 from afo_gym.commands import command_parser, load_sb3
+from afo_gym.observer import chain_starts
 from afo_gym.wrappers import tasks
 from afo_gym.wrappers.finite_difference import FiniteDifference
 
@@ -85,7 +86,7 @@ def derivative_columns(task: str) -> list[int]:
     orders = tasks.DESIGNS[task].get("orders", 2)
     orders = [orders] * len(tasks.DESIGNS[task]["measure"]) if isinstance(orders, int) \
         else list(orders)
-    starts = set(np.concatenate([[0], np.cumsum(orders)[:-1]]).tolist())
+    starts = set(chain_starts(orders).tolist())
     return [i for i in range(sum(orders)) if i not in starts]
 
 

@@ -24,7 +24,7 @@ from gymnasium import spaces
 from afo_gym._checks import UnexpectedKeywordError, check_keywords, check_number
 from afo_gym.fuzzy import FuzzyGrid, TriangularPartition
 from afo_gym.integrators import METHODS
-from afo_gym.observer import DesignSettings, ObserverConfig
+from afo_gym.observer import DesignSettings, ObserverConfig, chain_starts
 from afo_gym.wrappers import core
 from afo_gym.wrappers.core import ObserverBank
 
@@ -217,7 +217,7 @@ class Front:
         wrap = np.array(_per_item("unwrap", s.unwrap, p, bool)) | \
             np.array([isinstance(e, Angle) for e in measured])
         nx = sum(orders)
-        starts = np.concatenate([[0], np.cumsum(orders)[:-1]]).astype(int)
+        starts = chain_starts(orders)
         # The truth in the observer's coordinates: entries of the observation, or a function.
         self._state = s.state if callable(s.state) else None
         held: list[Entry | None] = [None] * nx  # where each state sits in the observation

@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 from afo_gym._checks import check_number
+from afo_gym.observer import chain_starts
 from afo_gym.wrappers.core import _continued, _item
 from afo_gym.wrappers.design import Angle, _entries, _per_item, _table
 
@@ -43,7 +44,7 @@ class FiniteDifference(gym.Wrapper, gym.utils.RecordConstructorArgs):
         entries = _entries("state", state, d)
         if len(entries) != sum(self._orders):
             raise ValueError(f"state must give {sum(self._orders)} entries, got {len(entries)}")
-        self._starts = np.concatenate([[0], np.cumsum(self._orders)[:-1]]).astype(int)
+        self._starts = chain_starts(self._orders)
         self._derivatives = [(i, e) for i, e in enumerate(entries) if i not in self._starts]
         if any(isinstance(e, Angle) for _, e in self._derivatives):
             raise ValueError("state: derivatives must be indices of the observation")
