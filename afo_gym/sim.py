@@ -188,25 +188,50 @@ def _gather_block(block, psi, q, out):
         out[g], out[g + 1], out[g + 2], out[g + 3] = s0, s1, s2, s3
 
 
+@njit(cache=True, inline="always", _nrt=False)
+def _four(v, ca, cb, cc, cd, psi, ma, mb, mc, md, r):
+    """v + the four stages' terms c·ψ_m,r, in stage order."""
+    v += ca * psi[ma, r]
+    v += cb * psi[mb, r]
+    v += cc * psi[mc, r]
+    return v + cd * psi[md, r]
+
+
+@njit(cache=True, inline="always", _nrt=False)
+def _bump(block, i, r, v):
+    """block[i, r] += v; returns the change of block[i, r]²."""
+    o = block[i, r]
+    block[i, r] = o + v
+    return v * (2.0 * o + v)
+
+
 @njit(cache=True, fastmath=_SIMD, _nrt=False)
 def _add_block(block, psi, coef, m0, m1, dv, aux, bi):
     """block[i, r] += Σ_{m0 ≤ m < m1} coef[m, i] ψ_m,r; aux[bi, 2 + i] (‖J_i‖²) += the
-    change (``dv`` is scratch of the block's shape)."""
+    change.  Four stages a pass, summed in registers (a pass short of four adds 0·ψ); with
+    more than four, the sum so far waits in ``dv`` (scratch of the block's shape)."""
     n = psi.shape[1]
     for i in range(aux.shape[1] - 2):
-        c = coef[m0, i]
-        for r in range(n):
-            dv[i, r] = c * psi[m0, r]
-        for m in range(m0 + 1, m1):
-            c = coef[m, i]
-            for r in range(n):
-                dv[i, r] += c * psi[m, r]
         q = 0.0
-        for r in range(n):
-            v = dv[i, r]
-            o = block[i, r]
-            block[i, r] = o + v
-            q += v * (2.0 * o + v)
+        for m in range(m0, m1, 4):
+            last = min(m + 4, m1) - 1
+            ma, mb, mc, md = m, min(m + 1, last), min(m + 2, last), min(m + 3, last)
+            ca = coef[ma, i]
+            cb = coef[mb, i] if mb > ma else 0.0
+            cc = coef[mc, i] if mc > mb else 0.0
+            cd = coef[md, i] if md > mc else 0.0
+            if m == m0 and last == m1 - 1:  # one pass: straight into the block
+                for r in range(n):
+                    q += _bump(block, i, r, _four(0.0, ca, cb, cc, cd, psi, ma, mb, mc, md, r))
+            elif m == m0:
+                for r in range(n):
+                    dv[i, r] = _four(0.0, ca, cb, cc, cd, psi, ma, mb, mc, md, r)
+            else:
+                for r in range(n):
+                    dv[i, r] = _four(dv[i, r], ca, cb, cc, cd, psi, ma, mb, mc, md, r)
+                if last == m1 - 1:
+                    for r in range(n):
+                        q += _bump(block, i, r, dv[i, r])
         aux[bi, 2 + i] += q
 
 

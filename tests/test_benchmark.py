@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 
@@ -154,6 +156,11 @@ def test_bench_envs_ratios_are_medians_of_paired_rounds(tmp_path, capsys):
     assert res["vec256_vs_single"] == pytest.approx(paired[1])
     paired = sorted(v / p for v, p in zip(vec, pend, strict=True))
     assert res["vec256_vs_pendulum"] == pytest.approx(paired[1])
+    serial = res["samples"]["half_car_vec_256_serial"]
+    paired = sorted(v / s for v, s in zip(vec, serial, strict=True))
+    assert res["vec256_thread_scaling"] == pytest.approx(paired[1])
+    assert res["numba_threads"] == numba.get_num_threads()
+    assert res["omp_wait_policy"] == os.environ.get("OMP_WAIT_POLICY")  # "PASSIVE" unless set
     # the printed verdict follows the measured ratio, whichever way it went
     out = capsys.readouterr().out
     for key, (what, target) in bench_envs.TARGETS.items():
@@ -161,6 +168,17 @@ def test_bench_envs_ratios_are_medians_of_paired_rounds(tmp_path, capsys):
             met = res[key] >= target
             assert f"{what} ≥ {target:g}: {res[key]:.2f} ({'met' if met else 'MISSED'})" in out
     assert (tmp_path / "bench_envs.json").stat().st_size > 0
+
+
+def test_bench_envs_one_thread_meter_steps_serially():
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        meter = bench_envs.VectorRate("AFO-HalfCar-v0", 256)
+    finally:
+        numba.set_num_threads(threads)
+    assert meter.venv.unwrapped._batch._threads == 0  # kept after the count is restored
+    assert meter(0.01) > 0
 
 
 @pytest.mark.parametrize("key, value, expected", [

@@ -5,11 +5,12 @@
 Prints steps/s of AFO-HalfCar-v0 (the paper's T1.1 and the stiff arctan term T1.5 with
 μ = 1, k_o = 1000) and AFO-MassSpringDamper-v0 through ``gym.make`` (random actions, resets
 included), Pendulum-v1 through ``gym.make``, and the native vector env's env-steps/s at
-N = 1, 16, 256.  Every figure is measured in ``--rounds`` interleaved rounds and reported as
-the median; each ratio is the median of the per-round ratios (figure and reference measured
-back to back).  ``--ppo`` adds SB3 PPO's wall-clock steps/s on AFO-HalfCar-v0 (native vector
-env through the SB3 adapter) against PPO on Pendulum-v1 (SB3's DummyVecEnv), same settings
-and wrappers, ``torch.set_flush_denormal(True)``, one torch thread.  Targets: see
+N = 1, 16, 256, and at N = 256 on one thread (what the second thread adds).  Every figure
+is measured in ``--rounds`` interleaved rounds and reported as the median; each ratio is
+the median of the per-round ratios (figure and reference measured back to back).  ``--ppo``
+adds SB3 PPO's wall-clock steps/s on AFO-HalfCar-v0 (native vector env through the SB3
+adapter) against PPO on Pendulum-v1 (SB3's DummyVecEnv), same settings and wrappers,
+``torch.set_flush_denormal(True)``, one torch thread.  Targets: see
 :data:`TARGETS`.  Writes every sample to ``bench_envs.json`` in ``--out``.
 """
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import gymnasium as gym
@@ -139,6 +141,10 @@ def main(argv: list[str] | None = None) -> dict:
               "half_car_t15": SingleRate("AFO-HalfCar-v0", **STIFF)}
     for n in (256, 16, 1):
         meters[f"half_car_vec_{n}"] = VectorRate("AFO-HalfCar-v0", n)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)  # a vector env keeps the thread count it was made with
+    meters["half_car_vec_256_serial"] = VectorRate("AFO-HalfCar-v0", 256)
+    numba.set_num_threads(threads)
     meters["mass_spring_damper"] = SingleRate("AFO-MassSpringDamper-v0")
     if args.ppo:
         meters["ppo_pendulum"] = PPORate("Pendulum-v1")
@@ -148,14 +154,16 @@ def main(argv: list[str] | None = None) -> dict:
                   disable=args.no_progress):
         for key, meter in meters.items():
             samples[key].append(meter(args.seconds))
-    res: dict = {"numba_threads": numba.get_num_threads(), "rounds": args.rounds,
-                 "seconds": args.seconds, "samples": samples}
+    res: dict = {"numba_threads": threads, "rounds": args.rounds, "seconds": args.seconds,
+                 "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"), "samples": samples}
     res.update({k: float(np.median(v)) for k, v in samples.items()})
 
     def ratio(key: str, ref: str) -> tuple[float, float, float]:
         r = np.array(samples[key]) / np.array(samples[ref])
         return tuple(float(q) for q in np.percentile(r, [50, 25, 75]))
 
+    print(f"numba threads: {threads}, OMP_WAIT_POLICY={res['omp_wait_policy']} (how idle "
+          "threads wait between steps: BENCHMARKS.md §2)")
     print(f"{'figure (median of ' + str(args.rounds) + ' rounds)':<38}{'steps/s':>12}"
           f"{'ratio':>8}  (quartiles of the per-round ratio)")
     print(f"{'Pendulum-v1 (gym.make)':<38}{res['pendulum']:>12,.0f}{1.0:>8.2f}")
@@ -165,7 +173,11 @@ def main(argv: list[str] | None = None) -> dict:
              "× Pendulum")]
     rows += [(f"half_car_vec_{n}", f"AFO-HalfCar-v0 vector N={n}", "half_car", "× single env")
              for n in (1, 16, 256)]
-    rows += [("half_car_vec_256", "AFO-HalfCar-v0 vector N=256", "pendulum", "× Pendulum")]
+    rows += [("half_car_vec_256_serial", "AFO-HalfCar-v0 vector N=256, 1 thread", "half_car",
+              "× single env"),
+             ("half_car_vec_256", f"AFO-HalfCar-v0 vector N=256, {threads} threads",
+              "half_car_vec_256_serial", "× 1 thread"),
+             ("half_car_vec_256", "AFO-HalfCar-v0 vector N=256", "pendulum", "× Pendulum")]
     if args.ppo:
         rows += [("ppo_pendulum", "PPO on Pendulum-v1", "ppo_pendulum", "(reference)"),
                  ("ppo_half_car", "PPO on AFO-HalfCar-v0", "ppo_pendulum", "× PPO Pendulum")]
@@ -176,6 +188,7 @@ def main(argv: list[str] | None = None) -> dict:
     res["half_car_vs_pendulum"] = res["half_car_vs_pendulum"]
     res["vec256_vs_pendulum"] = res["half_car_vec_256_vs_pendulum"]
     res["vec256_vs_single"] = res["half_car_vec_256_vs_half_car"]
+    res["vec256_thread_scaling"] = res["half_car_vec_256_vs_half_car_vec_256_serial"]
     res["t15_vs_t11"] = res["half_car_t15_vs_half_car"]
     res["msd_vs_pendulum"] = res["mass_spring_damper_vs_pendulum"]
     if args.ppo:
