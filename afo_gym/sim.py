@@ -220,18 +220,16 @@ def _add_block(block, psi, coef, m0, m1, dv, aux, bi):
             cb = coef[mb, i] if mb > ma else 0.0
             cc = coef[mc, i] if mc > mb else 0.0
             cd = coef[md, i] if md > mc else 0.0
-            if m == m0 and last == m1 - 1:  # one pass: straight into the block
+            if m1 - m0 <= 4:  # one pass: straight into the block
                 for r in range(n):
                     q += _bump(block, i, r, _four(0.0, ca, cb, cc, cd, psi, ma, mb, mc, md, r))
-            elif m == m0:
-                for r in range(n):
-                    dv[i, r] = _four(0.0, ca, cb, cc, cd, psi, ma, mb, mc, md, r)
             else:
                 for r in range(n):
-                    dv[i, r] = _four(dv[i, r], ca, cb, cc, cd, psi, ma, mb, mc, md, r)
-                if last == m1 - 1:
-                    for r in range(n):
-                        q += _bump(block, i, r, dv[i, r])
+                    dv[i, r] = _four(dv[i, r] if m > m0 else 0.0, ca, cb, cc, cd, psi, ma, mb,
+                                     mc, md, r)
+        if m1 - m0 > 4:
+            for r in range(n):
+                q += _bump(block, i, r, dv[i, r])
         aux[bi, 2 + i] += q
 
 
