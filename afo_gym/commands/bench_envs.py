@@ -143,8 +143,10 @@ def main(argv: list[str] | None = None) -> dict:
         meters[f"half_car_vec_{n}"] = VectorRate("AFO-HalfCar-v0", n)
     threads = numba.get_num_threads()
     numba.set_num_threads(1)  # a vector env keeps the thread count it was made with
-    meters["half_car_vec_256_serial"] = VectorRate("AFO-HalfCar-v0", 256)
-    numba.set_num_threads(threads)
+    try:
+        meters["half_car_vec_256_serial"] = VectorRate("AFO-HalfCar-v0", 256)
+    finally:
+        numba.set_num_threads(threads)
     meters["mass_spring_damper"] = SingleRate("AFO-MassSpringDamper-v0")
     if args.ppo:
         meters["ppo_pendulum"] = PPORate("Pendulum-v1")
@@ -185,7 +187,6 @@ def main(argv: list[str] | None = None) -> dict:
         mid, lo, hi = ratio(key, ref)
         res[f"{key}_vs_{ref}"] = mid
         print(f"{label:<38}{res[key]:>12,.0f}{mid:>8.2f}  {unit} ({lo:.2f}–{hi:.2f})")
-    res["half_car_vs_pendulum"] = res["half_car_vs_pendulum"]
     res["vec256_vs_pendulum"] = res["half_car_vec_256_vs_pendulum"]
     res["vec256_vs_single"] = res["half_car_vec_256_vs_half_car"]
     res["vec256_thread_scaling"] = res["half_car_vec_256_vs_half_car_vec_256_serial"]
