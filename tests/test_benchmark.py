@@ -172,11 +172,8 @@ def test_bench_envs_ratios_are_medians_of_paired_rounds(tmp_path, capsys):
 
 def test_bench_envs_one_thread_meter_steps_serially():
     threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        meter = bench_envs.VectorRate("AFO-HalfCar-v0", 256)
-    finally:
-        numba.set_num_threads(threads)
+    meter = bench_envs.serial_vector_rate("AFO-HalfCar-v0", 256)
+    assert numba.get_num_threads() == threads
     assert meter.venv.unwrapped._batch._threads == 0  # kept after the count is restored
     assert meter(0.01) > 0
 

@@ -83,6 +83,17 @@ class VectorRate:
                 return steps / (time.perf_counter() - start)
 
 
+def serial_vector_rate(env_id: str, n: int) -> VectorRate:
+    """A :class:`VectorRate` whose env steps on one thread; numba's thread count is restored
+    after (a vector env keeps the count it was made with)."""
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        return VectorRate(env_id, n)
+    finally:
+        numba.set_num_threads(threads)
+
+
 class PPORate:
     """Wall-clock env-steps/s of SB3 PPO learning on an env (``n_envs`` copies), with
     train_sb3's default PPO settings and the same VecMonitor + VecNormalize wrappers."""
@@ -142,11 +153,7 @@ def main(argv: list[str] | None = None) -> dict:
     for n in (256, 16, 1):
         meters[f"half_car_vec_{n}"] = VectorRate("AFO-HalfCar-v0", n)
     threads = numba.get_num_threads()
-    numba.set_num_threads(1)  # a vector env keeps the thread count it was made with
-    try:
-        meters["half_car_vec_256_serial"] = VectorRate("AFO-HalfCar-v0", 256)
-    finally:
-        numba.set_num_threads(threads)
+    meters["half_car_vec_256_serial"] = serial_vector_rate("AFO-HalfCar-v0", 256)
     meters["mass_spring_damper"] = SingleRate("AFO-MassSpringDamper-v0")
     if args.ppo:
         meters["ppo_pendulum"] = PPORate("Pendulum-v1")
