@@ -104,9 +104,11 @@ class BumpRoad:
         _check_positive("duration", self.duration)
 
     def _bump(self, t: np.ndarray, start: float) -> np.ndarray:
-        inside = (t >= start) & (t <= start + self.duration)
-        shape = 1.0 - np.cos(2.0 * np.pi * (t - start) / self.duration)
-        return np.where(inside, self.amplitude * shape, 0.0)
+        out = np.zeros(t.shape)  # the cosine only inside: an env's table is ~95 % flat
+        inside = np.flatnonzero((t >= start) & (t <= start + self.duration))
+        out[inside] = self.amplitude * (1.0 - np.cos(2.0 * np.pi * (t[inside] - start)
+                                                     / self.duration))
+        return out
 
     def sample(self, t: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Road heights (len(t), 2), metres; deterministic, rng is ignored."""

@@ -159,6 +159,13 @@ def test_bench_envs_ratios_are_medians_of_paired_rounds(tmp_path, capsys):
     serial = res["samples"]["half_car_vec_256_serial"]
     paired = sorted(v / s for v, s in zip(vec, serial, strict=True))
     assert res["vec256_thread_scaling"] == pytest.approx(paired[1])
+    fma, fma_serial = res["samples"]["fma"], res["samples"]["fma_serial"]
+    paired = sorted(v / s for v, s in zip(fma, fma_serial, strict=True))
+    assert res["machine_thread_scaling"] == pytest.approx(paired[1]) and paired[0] > 0
+    if res["pinned_cpus"]:  # the one-thread env on the second CPU against the first
+        c0, c1 = res["samples"]["half_car_vec_256_cpu0"], res["samples"]["half_car_vec_256_cpu1"]
+        paired = sorted(b / a for a, b in zip(c0, c1, strict=True))
+        assert res["second_cpu_vs_first"] == pytest.approx(paired[1]) and paired[0] > 0
     assert res["numba_threads"] == numba.get_num_threads()
     assert res["omp_wait_policy"] == os.environ.get("OMP_WAIT_POLICY")  # "PASSIVE" unless set
     # the printed verdict follows the measured ratio, whichever way it went
@@ -176,6 +183,31 @@ def test_bench_envs_one_thread_meter_steps_serially():
     assert numba.get_num_threads() == threads
     assert meter.venv.unwrapped._batch._threads == 0  # kept after the count is restored
     assert meter(0.01) > 0
+
+
+@pytest.mark.skipif(len(bench_envs.first_two_cpus()) < 2, reason="needs two settable CPUs")
+def test_bench_envs_pinned_meter_runs_on_its_cpu_and_restores_the_set():
+    cpus, seen = os.sched_getaffinity(0), []
+
+    class Probe:
+        def __call__(self, seconds):
+            seen.append(os.sched_getaffinity(0))
+            return 1.0
+
+    cpu = bench_envs.first_two_cpus()[1]
+    assert bench_envs.PinnedRate(Probe(), cpu)(0.0) == 1.0
+    assert seen == [{cpu}] and os.sched_getaffinity(0) == cpus
+
+
+def test_bench_envs_fma_loop_computes_its_recurrence():
+    """Each of the 16 chains is x ← a x + b from 1 (eight) or 2 (eight): in closed form
+    x_n = aⁿ x₀ + b (1 − aⁿ)/(1 − a); the threaded meter runs one chunk per thread."""
+    a, b, n = 0.9, 0.5, 37
+    closed = sum(a**n * x0 + b * (1 - a**n) / (1 - a) for x0 in (1.0, 2.0)) * 8
+    assert bench_envs._fma_chains(n, a, b) == pytest.approx(closed, rel=1e-12)
+    c = bench_envs._fma_chains(n, 0.999999, 1e-7)
+    assert bench_envs._fma_parallel(n, 3) == pytest.approx(3 * c, rel=1e-12)
+    assert bench_envs.FMARate(0)(0.01) > 0 and bench_envs.FMARate(2)(0.01) > 0
 
 
 @pytest.mark.parametrize("key, value, expected", [

@@ -30,6 +30,19 @@ def test_bump_defaults_match_paper_formula():
         assert (8.0 * np.pi * start / (2.0 * np.pi)) % 1.0 == 0.0
 
 
+def test_bump_is_the_formula_bit_for_bit_on_an_env_grid():
+    """The cosine is evaluated only inside each bump; the values are the formula's exactly
+    (an env's road table, hence its numbers, must not move), 0 outside."""
+    t = np.arange(4003) * 1.25e-3
+    road = BumpRoad(amplitude=0.037, front_start=0.61, rear_start=3.11, duration=0.25)
+    z = road.sample(t)
+    for col, start in ((0, 0.61), (1, 3.11)):
+        inside = (t >= start) & (t <= start + 0.25)
+        formula = np.where(inside, 0.037 * (1.0 - np.cos(2.0 * np.pi * (t - start) / 0.25)),
+                           0.0)
+        assert np.array_equal(z[:, col], formula) and inside.sum() > 150  # not vacuous
+
+
 def test_bump_shape():
     road = BumpRoad(amplitude=0.1, front_start=1.0, rear_start=2.0, duration=0.5)
     z = road.sample(np.array([0.99, 1.0, 1.25, 1.5, 1.51, 2.25]))

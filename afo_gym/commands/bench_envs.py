@@ -11,7 +11,11 @@ the median of the per-round ratios (figure and reference measured back to back).
 adds SB3 PPO's wall-clock steps/s on AFO-HalfCar-v0 (native vector env through the SB3
 adapter) against PPO on Pendulum-v1 (SB3's DummyVecEnv), same settings and wrappers,
 ``torch.set_flush_denormal(True)``, one torch thread.  Targets: see
-:data:`TARGETS`.  Writes every sample to ``bench_envs.json`` in ``--out``.
+:data:`TARGETS`.  Two yardsticks for the vector env's thread scaling: what the machine's
+threads give on a loop bound by the FMA units alone (:class:`FMARate`), and the one-thread
+vector env pinned to each of the first two CPUs in turn (:class:`PinnedRate`; Linux), since
+a parallel step waits for its slower thread.  Writes every sample to ``bench_envs.json`` in
+``--out``.
 """
 
 from __future__ import annotations
@@ -20,10 +24,12 @@ import argparse
 import json
 import os
 import time
+from collections.abc import Callable
 
 import gymnasium as gym
 import numba
 import numpy as np
+from numba import njit, prange
 from tqdm import tqdm
 
 import afo_gym  # noqa: F401
@@ -94,6 +100,76 @@ def serial_vector_rate(env_id: str, n: int) -> VectorRate:
         numba.set_num_threads(threads)
 
 
+class PinnedRate:
+    """``meter`` run with this process pinned to ``cpu`` (its CPU set restored after)."""
+
+    def __init__(self, meter: Callable[[float], float], cpu: int) -> None:
+        self.meter, self.cpu = meter, cpu
+
+    def __call__(self, seconds: float) -> float:
+        cpus = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, {self.cpu})
+        try:
+            return self.meter(seconds)
+        finally:
+            os.sched_setaffinity(0, cpus)
+
+
+def first_two_cpus() -> list[int]:
+    """The first two CPUs this process may run on ([] where that cannot be set or read)."""
+    if not hasattr(os, "sched_setaffinity"):
+        return []
+    cpus = sorted(os.sched_getaffinity(0))
+    return cpus[:2] if len(cpus) >= 2 else []
+
+
+@njit(fastmath={"contract"}, cache=True)
+def _fma_chains(n: int, a: float, b: float) -> float:
+    """``n`` rounds of 16 independent FMA chains held in registers: bound by the FMA units
+    alone (no memory traffic, no branches)."""
+    x0 = x1 = x2 = x3 = x4 = x5 = x6 = x7 = 1.0
+    y0 = y1 = y2 = y3 = y4 = y5 = y6 = y7 = 2.0
+    for _ in range(n):
+        x0, x1, x2, x3 = x0 * a + b, x1 * a + b, x2 * a + b, x3 * a + b
+        x4, x5, x6, x7 = x4 * a + b, x5 * a + b, x6 * a + b, x7 * a + b
+        y0, y1, y2, y3 = y0 * a + b, y1 * a + b, y2 * a + b, y3 * a + b
+        y4, y5, y6, y7 = y4 * a + b, y5 * a + b, y6 * a + b, y7 * a + b
+    return x0 + x1 + x2 + x3 + x4 + x5 + x6 + x7 + y0 + y1 + y2 + y3 + y4 + y5 + y6 + y7
+
+
+@njit(parallel=True, cache=True)
+def _fma_parallel(n: int, chunks: int) -> float:
+    """:func:`_fma_chains` once per chunk, the chunks over numba's threads."""
+    out = np.zeros(chunks)
+    for c in prange(chunks):
+        out[c] = _fma_chains(n, 0.999999, 1e-7)
+    return out.sum()
+
+
+class FMARate:
+    """FMA rounds/s of :func:`_fma_chains` on one thread (``threads`` 0: a plain call) or in
+    ``threads`` chunks over numba's threads: the machine's own thread scaling, free of this
+    package's memory traffic and of the fork/join (~7 ms a chunk)."""
+
+    ROUNDS = 2_000_000
+
+    def __init__(self, threads: int) -> None:
+        self.threads = threads
+        self(0.0)
+
+    def __call__(self, seconds: float) -> float:
+        calls, start = 0, time.perf_counter()
+        while True:
+            if self.threads:
+                _fma_parallel(self.ROUNDS, self.threads)
+            else:
+                _fma_chains(self.ROUNDS, 0.999999, 1e-7)
+            calls += 1
+            if time.perf_counter() - start >= seconds:
+                return calls * max(self.threads, 1) * self.ROUNDS / (time.perf_counter()
+                                                                     - start)
+
+
 class PPORate:
     """Wall-clock env-steps/s of SB3 PPO learning on an env (``n_envs`` copies), with
     train_sb3's default PPO settings and the same VecMonitor + VecNormalize wrappers."""
@@ -154,7 +230,11 @@ def main(argv: list[str] | None = None) -> dict:
         meters[f"half_car_vec_{n}"] = VectorRate("AFO-HalfCar-v0", n)
     threads = numba.get_num_threads()
     meters["half_car_vec_256_serial"] = serial_vector_rate("AFO-HalfCar-v0", 256)
+    cpus = first_two_cpus()
+    for k, cpu in enumerate(cpus):
+        meters[f"half_car_vec_256_cpu{k}"] = PinnedRate(meters["half_car_vec_256_serial"], cpu)
     meters["mass_spring_damper"] = SingleRate("AFO-MassSpringDamper-v0")
+    meters["fma_serial"], meters["fma"] = FMARate(0), FMARate(threads)
     if args.ppo:
         meters["ppo_pendulum"] = PPORate("Pendulum-v1")
         meters["ppo_half_car"] = PPORate("AFO-HalfCar-v0")
@@ -186,7 +266,13 @@ def main(argv: list[str] | None = None) -> dict:
               "× single env"),
              ("half_car_vec_256", f"AFO-HalfCar-v0 vector N=256, {threads} threads",
               "half_car_vec_256_serial", "× 1 thread"),
-             ("half_car_vec_256", "AFO-HalfCar-v0 vector N=256", "pendulum", "× Pendulum")]
+             ("half_car_vec_256", "AFO-HalfCar-v0 vector N=256", "pendulum", "× Pendulum"),
+             ("fma", f"FMA-bound loop, {threads} threads", "fma_serial", "× 1 thread")]
+    if cpus:
+        rows += [("half_car_vec_256_cpu0", f"vector N=256, 1 thread, on CPU {cpus[0]}",
+                  "half_car_vec_256_cpu0", "(reference)"),
+                 ("half_car_vec_256_cpu1", f"vector N=256, 1 thread, on CPU {cpus[1]}",
+                  "half_car_vec_256_cpu0", f"× on CPU {cpus[0]}")]
     if args.ppo:
         rows += [("ppo_pendulum", "PPO on Pendulum-v1", "ppo_pendulum", "(reference)"),
                  ("ppo_half_car", "PPO on AFO-HalfCar-v0", "ppo_pendulum", "× PPO Pendulum")]
@@ -197,6 +283,10 @@ def main(argv: list[str] | None = None) -> dict:
     res["vec256_vs_pendulum"] = res["half_car_vec_256_vs_pendulum"]
     res["vec256_vs_single"] = res["half_car_vec_256_vs_half_car"]
     res["vec256_thread_scaling"] = res["half_car_vec_256_vs_half_car_vec_256_serial"]
+    res["machine_thread_scaling"] = res["fma_vs_fma_serial"]
+    res["pinned_cpus"] = cpus
+    if cpus:
+        res["second_cpu_vs_first"] = res["half_car_vec_256_cpu1_vs_half_car_vec_256_cpu0"]
     res["t15_vs_t11"] = res["half_car_t15_vs_half_car"]
     res["msd_vs_pendulum"] = res["mass_spring_damper_vs_pendulum"]
     if args.ppo:
