@@ -1,5 +1,6 @@
-"""tools/mutation.py, the mutation check of the equations (docs/testing.md): its data file and
-how it applies a mutant.  The check itself is long and not part of the suite."""
+"""tools/mutation.py, the mutation check of the equations (docs/testing.md): its data file, how
+it applies a mutant, and that every mutant still applies (``--check``).  The run itself is long
+and not part of the suite."""
 
 from __future__ import annotations
 
@@ -30,6 +31,12 @@ def test_every_mutant_names_its_equation_and_a_file_of_the_package(tool):
             assert e.file.startswith("afo_gym/") and e.original != e.replacement, m.id
     for prefix, tests in mapping.items():
         assert prefix.startswith("afo_gym/") and all(t.startswith("tests/") for t in tests)
+
+
+def test_every_mutant_applies_to_the_package_as_it_is(tool, capsys):
+    """A rewrite that moves a mutated line must carry its mutant along (``--check``)."""
+    mutants, _ = tool.load(tool.DEFAULT_MUTANTS)
+    assert tool.check(ROOT, mutants) == 0, capsys.readouterr().out
 
 
 def test_a_snippet_must_be_found_exactly_once(tool, tmp_path):
