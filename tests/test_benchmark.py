@@ -205,8 +205,8 @@ def test_bench_envs_fma_loop_computes_its_recurrence():
     a, b, n = 0.9, 0.5, 37
     closed = sum(a**n * x0 + b * (1 - a**n) / (1 - a) for x0 in (1.0, 2.0)) * 8
     assert bench_envs._fma_chains(n, a, b) == pytest.approx(closed, rel=1e-12)
-    c = bench_envs._fma_chains(n, 0.999999, 1e-7)
-    assert bench_envs._fma_parallel(n, 3) == pytest.approx(3 * c, rel=1e-12)
+    c = bench_envs._fma_chains(n, *bench_envs.FMA_AB)
+    assert bench_envs._fma_parallel(n, *bench_envs.FMA_AB, 3) == pytest.approx(3 * c, rel=1e-12)
     assert bench_envs.FMARate(0)(0.01) > 0 and bench_envs.FMARate(2)(0.01) > 0
 
 

@@ -101,7 +101,8 @@ def serial_vector_rate(env_id: str, n: int) -> VectorRate:
 
 
 class PinnedRate:
-    """``meter`` run with this process pinned to ``cpu`` (its CPU set restored after)."""
+    """``meter`` run with the calling thread pinned to ``cpu`` (its CPU set restored after):
+    a one-thread meter steps on that CPU alone."""
 
     def __init__(self, meter: Callable[[float], float], cpu: int) -> None:
         self.meter, self.cpu = meter, cpu
@@ -116,11 +117,16 @@ class PinnedRate:
 
 
 def first_two_cpus() -> list[int]:
-    """The first two CPUs this process may run on ([] where that cannot be set or read)."""
+    """The first two CPUs the calling thread may run on ([] where that cannot be set or
+    read)."""
     if not hasattr(os, "sched_setaffinity"):
         return []
     cpus = sorted(os.sched_getaffinity(0))
     return cpus[:2] if len(cpus) >= 2 else []
+
+
+#: (a, b) of the FMA meter's chains x ← a x + b: they stay finite and normal for any count.
+FMA_AB = (0.999999, 1e-7)
 
 
 @njit(fastmath={"contract"}, cache=True)
@@ -138,11 +144,11 @@ def _fma_chains(n: int, a: float, b: float) -> float:
 
 
 @njit(parallel=True, cache=True)
-def _fma_parallel(n: int, chunks: int) -> float:
+def _fma_parallel(n: int, a: float, b: float, chunks: int) -> float:
     """:func:`_fma_chains` once per chunk, the chunks over numba's threads."""
     out = np.zeros(chunks)
     for c in prange(chunks):
-        out[c] = _fma_chains(n, 0.999999, 1e-7)
+        out[c] = _fma_chains(n, a, b)
     return out.sum()
 
 
@@ -161,9 +167,9 @@ class FMARate:
         calls, start = 0, time.perf_counter()
         while True:
             if self.threads:
-                _fma_parallel(self.ROUNDS, self.threads)
+                _fma_parallel(self.ROUNDS, *FMA_AB, self.threads)
             else:
-                _fma_chains(self.ROUNDS, 0.999999, 1e-7)
+                _fma_chains(self.ROUNDS, *FMA_AB)
             calls += 1
             if time.perf_counter() - start >= seconds:
                 return calls * max(self.threads, 1) * self.ROUNDS / (time.perf_counter()
