@@ -48,7 +48,6 @@ import os, runpy, sys
 os.environ.update(PYTEST_XDIST_WORKER=sys.argv[1], PYTEST_XDIST_WORKER_COUNT="2",
                   NUMBA_CACHE_DIR=sys.argv[2])
 runpy.run_path(sys.argv[3])  # the workers' cache setup, as a worker runs it
-sys.path.insert(0, sys.argv[4])
 import numpy as np
 import toy
 print(toy.f(np.arange(5.0)), sum(toy.f.stats.cache_hits.values()),
@@ -59,6 +58,7 @@ print(toy.f(np.arange(5.0)), sum(toy.f.stats.cache_hits.values()),
 def test_a_worker_loads_what_the_other_compiled_and_writes_only_its_own_cache(tmp_path):
     """tests/conftest.py: each pytest-xdist worker writes its own numba cache folder and, on
     a miss there, loads the other worker's entry instead of compiling it again."""
+    import os
     import subprocess
     import sys
     from pathlib import Path
@@ -67,10 +67,12 @@ def test_a_worker_loads_what_the_other_compiled_and_writes_only_its_own_cache(tm
                                      "def f(x):\n    return (x * x).sum()\n")
     cache = tmp_path / "cache"
     conftest = Path(__file__).with_name("conftest.py")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(tmp_path), *filter(None, [os.environ.get("PYTHONPATH")])]))  # finds toy.py
 
     def worker(name: str) -> list[str]:
         out = subprocess.run([sys.executable, "-c", PEER_PROBE, name, str(cache),
-                              str(conftest), str(tmp_path)], capture_output=True, text=True,
+                              str(conftest)], capture_output=True, text=True, env=env,
                              timeout=300)
         assert out.returncode == 0, out.stderr[-2000:]
         return out.stdout.split()
