@@ -10,7 +10,10 @@ modules that define compiled functions) instead: an edit of any of them recompil
 kernel, never a stale one; an edit elsewhere (the envs' Python side, the commands) compiles
 nothing.  Functions outside the package (a
 user's plug-in) keep numba's own stamp; the tags of plug-ins carry a fingerprint of their
-source anyway (:mod:`afo_gym.plugins`).  A user's own ``NUMBA_CACHE_LOCATOR_CLASSES`` wins.
+source anyway (:mod:`afo_gym.plugins`).  In a cache directory (``NUMBA_CACHE_DIR``, the
+per-user folder) a module's kernels live in a folder named by its place in the package, so
+that every install of the same sources finds them.  A user's own
+``NUMBA_CACHE_LOCATOR_CLASSES`` wins.
 """
 
 from __future__ import annotations
@@ -48,7 +51,9 @@ def package_stamp() -> bytes:
 
 
 class _PackageStamp:
-    """Stamp functions defined inside the package with :func:`package_stamp`."""
+    """Stamp functions defined inside the package with :func:`package_stamp`, and name their
+    folder in a cache directory by the module's place in the package, not by where the
+    package is installed."""
 
     _py_file: str
 
@@ -56,6 +61,17 @@ class _PackageStamp:
         if Path(self._py_file).resolve().is_relative_to(PACKAGE):
             return package_stamp()
         return super().get_source_stamp()
+
+    @classmethod
+    def get_suitable_cache_subpath(cls, py_file: str) -> str:
+        """``afo_gym_envs`` for ``afo_gym/envs/*.py`` (numba: the folder's name and a hash of
+        its absolute path): two installs of the same sources, a checkout and its wheel, share
+        one ``NUMBA_CACHE_DIR``; installs of other sources replace each other's entries (the
+        stamp tells them apart), never load them."""
+        path = Path(py_file).resolve()
+        if path.is_relative_to(PACKAGE):
+            return "_".join(path.parent.relative_to(PACKAGE.parent).parts)
+        return super().get_suitable_cache_subpath(py_file)
 
 
 class UserProvidedLocator(_PackageStamp, caching.UserProvidedCacheLocator):

@@ -80,3 +80,48 @@ def test_a_worker_loads_what_the_other_compiled_and_writes_only_its_own_cache(tm
     assert worker("gw0") == ["30.0", "0", "1"]  # compiled: a miss, written to gw0
     assert worker("gw1") == ["30.0", "1", "0"]  # gw0's entry loaded: a hit, nothing compiled
     assert list((cache / "gw0").rglob("*.nbc")) and not list((cache / "gw1").rglob("*.nbc"))
+
+
+INSTALL_PROBE = """
+import sys
+import numpy as np
+import afo_gym
+from afo_gym import fuzzy
+assert afo_gym.__file__.startswith(sys.argv[1]), afo_gym.__file__  # this copy, not the checkout
+idx = np.zeros(2, np.int64)
+n = fuzzy.kron_rows(np.array([[1, 3, 1, 0]]), np.array([0]), np.array([2]), idx)
+print(n, *idx, sum(fuzzy.kron_rows.stats.cache_hits.values()),
+      sum(fuzzy.kron_rows.stats.cache_misses.values()))
+"""
+
+
+def test_two_installs_of_the_same_sources_share_a_cache_directory(tmp_path):
+    """The package's kernels are cached under a folder named by their module's place in the
+    package (afo_gym/_cache.py), so a second install elsewhere (the wheel of a checkout, a
+    second venv) loads what the first compiled instead of compiling it again."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    cache = tmp_path / "cache"
+
+    def install_and_run(where: str) -> list[str]:
+        root = tmp_path / where
+        shutil.copytree(Path(afo_gym.__file__).parent, root / "afo_gym",
+                        ignore=shutil.ignore_patterns("__pycache__"))
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(root))
+        out = subprocess.run([sys.executable, "-c", INSTALL_PROBE, str(root)],
+                             capture_output=True, text=True, env=env, cwd=tmp_path,
+                             timeout=300)
+        assert out.returncode == 0, out.stderr[-2000:]
+        return out.stdout.split()
+
+    assert install_and_run("first") == ["2", "0", "1", "0", "1"]  # compiled: a miss
+    assert install_and_run("second") == ["2", "0", "1", "1", "0"]  # loaded: a hit
+    package = Path(afo_gym.__file__).parent  # folders named by the package's own folders
+    names = {"_".join(d.relative_to(package.parent).parts) for d in package.rglob("*")
+             if d.is_dir()} | {"afo_gym"}
+    folders = {p.name for p in cache.iterdir()}
+    assert "afo_gym" in folders and folders <= names  # no install path in any name
