@@ -50,6 +50,11 @@ def package_stamp() -> bytes:
     return _digest(tuple((str(f), st.st_mtime_ns, st.st_size) for f, st in stats))
 
 
+def _in_package(py_file: str) -> bool:
+    """Whether ``py_file`` is one of the package's modules."""
+    return Path(py_file).resolve().is_relative_to(PACKAGE)
+
+
 class _PackageStamp:
     """Stamp functions defined inside the package with :func:`package_stamp`, and name their
     folder in a cache directory by the module's place in the package, not by where the
@@ -58,7 +63,7 @@ class _PackageStamp:
     _py_file: str
 
     def get_source_stamp(self):
-        if Path(self._py_file).resolve().is_relative_to(PACKAGE):
+        if _in_package(self._py_file):
             return package_stamp()
         return super().get_source_stamp()
 
@@ -68,9 +73,8 @@ class _PackageStamp:
         its absolute path): two installs of the same sources, a checkout and its wheel, share
         one ``NUMBA_CACHE_DIR``; installs of other sources replace each other's entries (the
         stamp tells them apart), never load them."""
-        path = Path(py_file).resolve()
-        if path.is_relative_to(PACKAGE):
-            return "_".join(path.parent.relative_to(PACKAGE.parent).parts)
+        if _in_package(py_file):
+            return "_".join(Path(py_file).resolve().parent.relative_to(PACKAGE.parent).parts)
         return super().get_suitable_cache_subpath(py_file)
 
 

@@ -3,12 +3,26 @@ test workers' caches (tests/conftest.py) load each other's entries."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numba
 import numpy as np
 from numba.core import config
 
 import afo_gym  # noqa: F401  (installs the locators)
 from afo_gym import _cache, fuzzy, sim
+
+
+def run_probe(probe: str, *args: str, env: dict[str, str], cwd: Path | None = None
+              ) -> list[str]:
+    """The words ``probe`` (Python code run with ``args``) prints in a fresh process."""
+    out = subprocess.run([sys.executable, "-c", probe, *args], capture_output=True, text=True,
+                         env=env, cwd=cwd, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return out.stdout.split()
 
 
 def test_package_kernels_are_stamped_with_every_source_file():
@@ -58,11 +72,6 @@ print(toy.f(np.arange(5.0)), sum(toy.f.stats.cache_hits.values()),
 def test_a_worker_loads_what_the_other_compiled_and_writes_only_its_own_cache(tmp_path):
     """tests/conftest.py: each pytest-xdist worker writes its own numba cache folder and, on
     a miss there, loads the other worker's entry instead of compiling it again."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
     (tmp_path / "toy.py").write_text("from numba import njit\n\n\n@njit(cache=True)\n"
                                      "def f(x):\n    return (x * x).sum()\n")
     cache = tmp_path / "cache"
@@ -71,11 +80,7 @@ def test_a_worker_loads_what_the_other_compiled_and_writes_only_its_own_cache(tm
         [str(tmp_path), *filter(None, [os.environ.get("PYTHONPATH")])]))  # finds toy.py
 
     def worker(name: str) -> list[str]:
-        out = subprocess.run([sys.executable, "-c", PEER_PROBE, name, str(cache),
-                              str(conftest)], capture_output=True, text=True, env=env,
-                             timeout=300)
-        assert out.returncode == 0, out.stderr[-2000:]
-        return out.stdout.split()
+        return run_probe(PEER_PROBE, name, str(cache), str(conftest), env=env)
 
     assert worker("gw0") == ["30.0", "0", "1"]  # compiled: a miss, written to gw0
     assert worker("gw1") == ["30.0", "1", "0"]  # gw0's entry loaded: a hit, nothing compiled
@@ -99,11 +104,7 @@ def test_two_installs_of_the_same_sources_share_a_cache_directory(tmp_path):
     """The package's kernels are cached under a folder named by their module's place in the
     package (afo_gym/_cache.py), so a second install elsewhere (the wheel of a checkout, a
     second venv) loads what the first compiled instead of compiling it again."""
-    import os
     import shutil
-    import subprocess
-    import sys
-    from pathlib import Path
 
     cache = tmp_path / "cache"
 
@@ -112,11 +113,7 @@ def test_two_installs_of_the_same_sources_share_a_cache_directory(tmp_path):
         shutil.copytree(Path(afo_gym.__file__).parent, root / "afo_gym",
                         ignore=shutil.ignore_patterns("__pycache__"))
         env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(root))
-        out = subprocess.run([sys.executable, "-c", INSTALL_PROBE, str(root)],
-                             capture_output=True, text=True, env=env, cwd=tmp_path,
-                             timeout=300)
-        assert out.returncode == 0, out.stderr[-2000:]
-        return out.stdout.split()
+        return run_probe(INSTALL_PROBE, str(root), env=env, cwd=tmp_path)
 
     assert install_and_run("first") == ["2", "0", "1", "0", "1"]  # compiled: a miss
     assert install_and_run("second") == ["2", "0", "1", "1", "0"]  # loaded: a hit
