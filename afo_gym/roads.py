@@ -103,17 +103,28 @@ class BumpRoad:
         _check_finite("rear_start", self.rear_start)
         _check_positive("duration", self.duration)
 
-    def _bump(self, t: np.ndarray, start: float) -> np.ndarray:
-        out = np.zeros(t.shape)  # the cosine only inside: an env's table is ~95 % flat
-        inside = np.flatnonzero((t >= start) & (t <= start + self.duration))
-        out[inside] = self.amplitude * (1.0 - np.cos(2.0 * np.pi * (t[inside] - start)
-                                                     / self.duration))
-        return out
-
     def sample(self, t: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Road heights (len(t), 2), metres; deterministic, rng is ignored."""
         t = _as_time(t)
-        return np.stack([self._bump(t, self.front_start), self._bump(t, self.rear_start)], axis=1)
+        out = np.zeros((t.size, 2))  # the cosine only inside: an env's table is ~95 % flat
+        for col, start in enumerate((self.front_start, self.rear_start)):
+            inside = _inside(t, start, start + self.duration)
+            out[inside, col] = self.amplitude * (1.0 - np.cos(2.0 * np.pi * (t[inside] - start)
+                                                              / self.duration))
+        return out
+
+
+@njit(cache=True)
+def _inside(t, lo, hi):
+    """Indices of the entries of ``t`` in [lo, hi], in order (one pass; an episode start
+    draws a bump, so this is on the vector env's reset path)."""
+    idx = np.empty(t.shape[0], np.int64)
+    n = 0
+    for i in range(t.shape[0]):
+        if t[i] >= lo and t[i] <= hi:
+            idx[n] = i
+            n += 1
+    return idx[:n]
 
 
 @dataclass(frozen=True)

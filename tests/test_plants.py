@@ -227,3 +227,13 @@ def test_defaults_where_the_paper_is_silent():
     held = sensor_noise(np.random.default_rng(0), 40, 1, 4, 1e-3, dt=2.5e-4)
     assert [len(np.unique(held[:, 0, 0][i:i + 4])) for i in range(0, 40, 4)] == [1] * 10
     assert len(np.unique(held[:, 0, 0])) == 10  # a new draw every 1 ms
+
+
+def test_measured_states_are_each_chains_first_read_only():
+    """y = [x_1, x_3, …]: the first state of each chain (eq. 1), one read-only array."""
+    for spec, expected in ((half_car.SPEC, [0, 2, 4, 6]), (mass_spring_damper.SPEC, [0])):
+        idx = spec.output_index
+        np.testing.assert_array_equal(idx, expected)
+        assert spec.output_index is idx and not idx.flags.writeable
+        with pytest.raises(ValueError, match="read-only"):
+            idx[0] = 1

@@ -43,6 +43,22 @@ def test_bump_is_the_formula_bit_for_bit_on_an_env_grid():
         assert np.array_equal(z[:, col], formula) and inside.sum() > 150  # not vacuous
 
 
+def test_bump_on_an_unordered_grid_includes_both_ends():
+    """Any time array: the values follow the times, the bump's first and last instants
+    included (the closed interval of the definition)."""
+    road = BumpRoad(amplitude=0.1, front_start=1.0, rear_start=2.0, duration=0.5)
+    t = np.array([1.5, 0.2, 2.5, 1.25, 1.0, 2.0, 2.25, 3.0])
+    order = np.argsort(t)
+    z = road.sample(t)
+    np.testing.assert_array_equal(z[order], road.sample(t[order]))
+    np.testing.assert_allclose(z, [[0, 0], [0, 0], [0, 0], [0.2, 0], [0, 0], [0, 0], [0, 0.2],
+                                   [0, 0]], atol=1e-15)
+    ends = road.sample(np.array([1.0, 1.5]))[:, 0]  # cos(0) and cos(2π): both inside
+    np.testing.assert_array_equal(ends, 0.1 * (1.0 - np.cos(2.0 * np.pi * np.array([0.0, 0.5])
+                                                            / 0.5)))
+    assert road.sample(np.array([1.5 + 1e-12]))[0, 0] == 0.0
+
+
 def test_bump_shape():
     road = BumpRoad(amplitude=0.1, front_start=1.0, rear_start=2.0, duration=0.5)
     z = road.sample(np.array([0.99, 1.0, 1.25, 1.5, 1.51, 2.25]))

@@ -94,6 +94,43 @@ def test_threaded_core_equals_serial(monkeypatch):
     np.testing.assert_array_equal(threaded, run())
 
 
+def test_an_episode_start_keeps_the_bound_step_unless_the_road_table_grows(monkeypatch):
+    """The compiled step's arguments are bound once; an episode start keeps them (the road
+    is written into the same table) and binds again only when a longer road grew the
+    table, after which the step reads the new road: the element then equals one that
+    started on that road in a fresh env."""
+    from afo_gym.envs.batch import Episode
+    kw = dict(num_envs=2, vectorization_mode="vector_entry_point")
+    acts = actions_for("AFO-HalfCar-v0", 2, 3)
+    venv = gym.make_vec("AFO-HalfCar-v0", **kw)
+    venv.reset(seed=0)
+    venv.step(acts[0])
+    batch = venv.unwrapped._batch
+    bound = batch._bundle
+    venv.reset(seed=5, options={"reset_mask": np.array([True, False])})
+    assert batch._bundle is bound
+
+    task_cls = type(batch.task)
+    draw = task_cls.sample_episode
+
+    def raised_and_longer(self, rng, horizon):  # 2 cm higher everywhere, twice as long
+        e = draw(self, rng, horizon)
+        return Episode(e.x0, e.x_hat0, np.full((2 * e.road.shape[0], 2), 0.02), e.plant_params)
+
+    monkeypatch.setattr(task_cls, "sample_episode", raised_and_longer)
+    table = batch.sim.road
+    venv.reset(seed=5, options={"reset_mask": np.array([True, False])})
+    assert batch.sim.road is not table and batch.sim.road.shape[1] == 2 * table.shape[1]
+    grown = np.array([venv.step(a)[0][0] for a in acts])
+    fresh = gym.make_vec("AFO-HalfCar-v0", **kw)
+    fresh.reset(seed=5)
+    np.testing.assert_array_equal(grown, np.array([fresh.step(a)[0][0] for a in acts]))
+    monkeypatch.setattr(task_cls, "sample_episode", draw)
+    venv.reset(seed=5, options={"reset_mask": np.array([True, False])})
+    bumped = np.array([venv.step(a)[0][0] for a in acts])
+    assert not np.array_equal(grown, bumped)  # the road counts: not vacuous
+
+
 def test_vector_bad_arguments():
     with pytest.raises(ValueError, match="num_envs"):
         gym.make_vec("AFO-HalfCar-v0", num_envs=0, vectorization_mode="vector_entry_point")

@@ -414,6 +414,7 @@ class EpisodeBatch:
         # The step kernel, its thread split and its arguments that change only at a reset.
         self._threads = numba.get_num_threads() if self.sim.parallel else 0
         self._bundle: Any = None
+        self._bound_road: np.ndarray | None = None  # the road table the bundle holds
         # info of one row: one itemgetter over the row, then the int and bool entries typed.
         self._row_names = [name for name, *_ in self._layout]
         self._row_get = operator.itemgetter(*(slice(lo, hi) if kind == _VEC else lo
@@ -431,7 +432,8 @@ class EpisodeBatch:
         if sel.size:
             eps = [self.task.sample_episode(self.rngs[i], self._road_horizon) for i in sel]
             length = max(e.road.shape[0] for e in eps)
-            road = np.stack([np.concatenate([e.road, np.repeat(e.road[-1:], length
+            road = np.stack([e.road if e.road.shape[0] == length else
+                             np.concatenate([e.road, np.repeat(e.road[-1:], length
                                                                - e.road.shape[0], 0)])
                              for e in eps])
             m = np.zeros(self.n, bool)
@@ -445,7 +447,8 @@ class EpisodeBatch:
             self.started[sel] = True
             self.measurement[sel] = self.sim.outputs[sel]
             self.reference[sel] = self.task.reference(self.sim.t[sel])
-            self._bundle = None  # a reset may replace the simulator's road table
+            if self._bundle is not None and self._bound_road is not self.sim.road:
+                self._bundle = None  # a longer road grew the simulator's table: bind again
 
     def check_action(self, action: Any) -> np.ndarray:
         """``action`` as a C float64 array of shape (n, m), or ValueError: a wrong shape, a
@@ -502,7 +505,8 @@ class EpisodeBatch:
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
         """One call of the compiled step (``substeps`` 0: no integration) on this batch."""
         sim = self.sim
-        if self._bundle is None:  # (again after a reset: it may replace the road table)
+        if self._bundle is None:  # (again after a reset that replaced the road table)
+            self._bound_road = sim.road
             self._bundle = bundle(
                 (sim.plant.tag, self.task.tag, _HOLD.spec.tag),
                 (sim.model_args(), sim.state_args(), self._stats, self._scratch, sim._work),

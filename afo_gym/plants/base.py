@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -87,10 +88,13 @@ class PlantSpec:
     def n_subsystems(self) -> int:
         return len(self.orders)
 
-    @property
+    @cached_property
     def output_index(self) -> np.ndarray:
-        """The measured states: the first state of each chain, y = [x_i, …]."""
-        return chain_starts(self.orders)
+        """The measured states: the first state of each chain, y = [x_i, …] (read-only;
+        computed once: every episode start reads it)."""
+        index = chain_starts(self.orders)
+        index.flags.writeable = False
+        return index
 
     @property
     def output_names(self) -> tuple[str, ...]:
