@@ -741,6 +741,7 @@ class Simulator:
                                    n_active, na, lanes, self.plant_params.shape[1])
         rows = max(1, numba.config.NUMBA_NUM_THREADS)
         self._work = (np.zeros((rows, sum(floats))), np.zeros((rows, ints), np.int64))
+        self._work_first = (self._work[0][0], self._work[1][0])  # one view each: state_args
         self._kernels: dict[Any, Any] = {}
         self._all = np.ones(self.n, bool)
         self._no_rec = np.zeros((0, self.n, 0))
@@ -763,7 +764,14 @@ class Simulator:
         """(x, xh, u, aux, status, road_pos, J, blocks, cells, road, wf, wi), updated in
         place (wf, wi: the first scratch row)."""
         return (self.x, self.x_hat, self.u, self.aux, self.status, self.road_pos, self._J,
-                self._blocks, self._cells, self.road, self._work[0][0], self._work[1][0])
+                self._blocks, self._cells, self.road, *self._work_first)
+
+    def replaced_since(self, bound: tuple) -> bool:
+        """Whether an array of :meth:`model_args` + :meth:`state_args` is no longer the one
+        in ``bound`` (that tuple, taken when a caller bundled them: :mod:`afo_gym.bundle`);
+        a reset replaces one only to grow it (the road table)."""
+        return any(a is not b for a, b in zip(self.model_args() + self.state_args(), bound,
+                                              strict=True))
 
     def kernel(self, key: Any, dispatcher: Any, *args: Any) -> Any:
         """The compiled entry point of ``dispatcher`` for the types of ``args``, resolved once

@@ -4,6 +4,7 @@ test workers' caches (tests/conftest.py) load each other's entries."""
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -104,8 +105,6 @@ def test_two_installs_of_the_same_sources_share_a_cache_directory(tmp_path):
     """The package's kernels are cached under a folder named by their module's place in the
     package (afo_gym/_cache.py), so a second install elsewhere (the wheel of a checkout, a
     second venv) loads what the first compiled instead of compiling it again."""
-    import shutil
-
     cache = tmp_path / "cache"
 
     def install_and_run(where: str) -> list[str]:

@@ -9,6 +9,7 @@ from gymnasium.vector import AutoresetMode
 
 import afo_gym  # noqa: F401
 from afo_gym import sim as sim_module
+from afo_gym.envs.batch import Episode
 from afo_gym.envs.sb3 import SB3VecEnv
 
 IDS = ("AFO-HalfCar-v0", "AFO-MassSpringDamper-v0")
@@ -99,7 +100,6 @@ def test_an_episode_start_keeps_the_bound_step_unless_the_road_table_grows(monke
     is written into the same table) and binds again only when a longer road grew the
     table, after which the step reads the new road: the element then equals one that
     started on that road in a fresh env."""
-    from afo_gym.envs.batch import Episode
     kw = dict(num_envs=2, vectorization_mode="vector_entry_point")
     acts = actions_for("AFO-HalfCar-v0", 2, 3)
     venv = gym.make_vec("AFO-HalfCar-v0", **kw)

@@ -501,3 +501,25 @@ def test_angles_are_continued_to_within_pi_of_the_last_both_ways():
     for k, a in enumerate(acts):
         env2.step(a)
         assert theta[k + 1] == pytest.approx(env2.unwrapped.state[0], abs=1e-5)
+
+
+def test_an_episode_start_keeps_the_bound_step_and_equals_a_fresh_env():
+    """The bank binds the simulator's arrays once; a reset replaces none of them, so the
+    compiled step stays bound (Simulator.replaced_since), and the new episode is a fresh
+    env's, step for step."""
+    actions = np.random.default_rng(3).uniform(-2.0, 2.0, (5, 1)).astype(np.float32)
+    env = gym.make("AFO-Pendulum-v0")
+    env.reset(seed=0)
+    env.step(actions[0])
+    wrapper = env
+    while not hasattr(wrapper, "front"):
+        wrapper = wrapper.env
+    bank = wrapper.front.bank
+    bound = bank._bundle
+    first, _ = env.reset(seed=1)
+    assert bank._bundle is bound
+    fresh = gym.make("AFO-Pendulum-v0")
+    expected, _ = fresh.reset(seed=1)
+    np.testing.assert_array_equal(first, expected)
+    for a in actions:
+        np.testing.assert_array_equal(env.step(a)[0], fresh.step(a)[0])

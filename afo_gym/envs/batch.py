@@ -414,7 +414,7 @@ class EpisodeBatch:
         # The step kernel, its thread split and its arguments that change only at a reset.
         self._threads = numba.get_num_threads() if self.sim.parallel else 0
         self._bundle: Any = None
-        self._bound_road: np.ndarray | None = None  # the road table the bundle holds
+        self._bound: tuple = ()  # the simulator's arrays the bundle holds
         # info of one row: one itemgetter over the row, then the int and bool entries typed.
         self._row_names = [name for name, *_ in self._layout]
         self._row_get = operator.itemgetter(*(slice(lo, hi) if kind == _VEC else lo
@@ -447,8 +447,8 @@ class EpisodeBatch:
             self.started[sel] = True
             self.measurement[sel] = self.sim.outputs[sel]
             self.reference[sel] = self.task.reference(self.sim.t[sel])
-            if self._bundle is not None and self._bound_road is not self.sim.road:
-                self._bundle = None  # a longer road grew the simulator's table: bind again
+            if self._bundle is not None and self.sim.replaced_since(self._bound):
+                self._bundle = None  # an array was replaced (a longer road grew the table)
 
     def check_action(self, action: Any) -> np.ndarray:
         """``action`` as a C float64 array of shape (n, m), or ValueError: a wrong shape, a
@@ -505,11 +505,12 @@ class EpisodeBatch:
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
         """One call of the compiled step (``substeps`` 0: no integration) on this batch."""
         sim = self.sim
-        if self._bundle is None:  # (again after a reset that replaced the road table)
-            self._bound_road = sim.road
+        if self._bundle is None:  # (again after a reset that replaced an array)
+            model, state = sim.model_args(), sim.state_args()
+            self._bound = model + state
             self._bundle = bundle(
                 (sim.plant.tag, self.task.tag, _HOLD.spec.tag),
-                (sim.model_args(), sim.state_args(), self._stats, self._scratch, sim._work),
+                (model, state, self._stats, self._scratch, sim._work),
                 (self._force, self._noise, self._episode, self._task_args))
         table = np.empty((self.n, self._width))
         obs = np.empty((self.n, self.observation_space_dim), np.float32)

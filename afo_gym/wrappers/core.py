@@ -236,10 +236,9 @@ class ObserverBank:
         """Bundle the simulator's current arrays (again only if it replaced one) and resolve
         the compiled call once."""
         sim = self.sim
-        model, state = sim.model_args(), sim.state_args()
-        if self._bundle is not None and all(a is b for a, b in zip(
-                model + state, self._bound, strict=True)):
+        if self._bundle is not None and not sim.replaced_since(self._bound):
             return
+        model, state = sim.model_args(), sim.state_args()
         self._bound = model + state
         simargs = (model, state, (self._u, self._noise, self._active),
                    (np.zeros((0, self.n, 0)), self._theta_norm, self._f_hat))
