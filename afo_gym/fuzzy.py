@@ -285,15 +285,15 @@ def input_memberships(fzi, fzf, j, eta_j, vals, q):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def cell_memberships(fzi, fzf, eta, q, starts, lens, vals):
+def cell_memberships(fzi, fzf, eta, q, starts, lens, vals, p):
     """Per-input factors of ψ(η) into row q: first active index, count and values of each
-    input.
+    of the ``p`` inputs.
 
     ``starts[q]``, ``lens[q]`` (rows, p) and ``vals[q]`` (rows, p, m_max) are filled; the
     active rules of ψ(η) are the Kronecker product of the ``vals[q, j, :lens[q, j]]`` (see
     :func:`kron_rows`).
     """
-    for j in range(eta.shape[0]):
+    for j in range(p):
         starts[q, j] = input_memberships(fzi, fzf, j, eta[j], vals, q)
         lens[q, j] = 2 if fzi[j, 0] == PART_TRIANGULAR else fzi[j, 1]
 
@@ -343,10 +343,11 @@ def kron_weights(lens, vals, q, j0, j1, w):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def psi_dot(starts, lens, vals, a, b):
-    """ψ(η_a)ᵀψ(η_b) from the per-input factors of rows a and b (ψ is a Kronecker product)."""
+def psi_dot(starts, lens, vals, a, b, p):
+    """ψ(η_a)ᵀψ(η_b) from the per-input factors (``p`` inputs) of rows a and b (ψ is a
+    Kronecker product)."""
     prod = 1.0
-    for j in range(starts.shape[1]):
+    for j in range(p):
         d = starts[a, j] - starts[b, j]
         if lens[a, j] == 2 and lens[b, j] == 2:  # triangles: the two cells overlap in 2, 1, 0
             if d == 0:

@@ -57,6 +57,8 @@ from afo_gym.integrators import METHODS
 from afo_gym.observer import ObserverConfig, kappa_solve
 from afo_gym.plants.base import PlantSpec, plant_f, plant_rhs, plant_spec
 from afo_gym.plugins import entry_point
+from afo_gym.sizes import LANES, NA, NACT, NSUB, NX, SPLIT, Sizes, chain_layout, core_sizes
+from afo_gym.sizes import P as NFUZZY
 
 __all__ = ["Status", "Simulator", "Records", "METHODS", "PARALLEL_MIN_BATCH", "sensor_noise"]
 
@@ -164,20 +166,20 @@ def _flush_blocks(J, blocks, cells, fzi, invalidate):
 
 
 @njit(cache=True, fastmath=_SIMD, _nrt=False)
-def _psi_cell(wa, wb, psi, q):
+def _psi_cell(sz, wa, wb, psi, q):
     """ψ of stage q on the cell, psi[q] = wa[q] ⊗ wb[q] (rule order of :func:`kron_rows`)."""
-    nb = wb.shape[1]
-    for a in range(wa.shape[1]):
+    na, nb = core_sizes(sz)[NA], core_sizes(sz)[NACT] // core_sizes(sz)[NA]
+    for a in range(na):
         w = wa[q, a]
         for b in range(nb):
             psi[q, a * nb + b] = w * wb[q, b]
 
 
 @njit(cache=True, fastmath=_SIMD, _nrt=False)
-def _gather_block(block, psi, q, out):
+def _gather_block(sz, block, psi, q, out):
     """out[i] = Σ_r block[i, r] psi[q, r] for every lane i (four lanes per pass over ψ)."""
-    n = psi.shape[1]
-    for g in range(0, block.shape[0], 4):
+    n, lanes = core_sizes(sz)[NACT], core_sizes(sz)[LANES]
+    for g in range(0, lanes, 4):
         s0 = s1 = s2 = s3 = 0.0
         for r in range(n):
             w = psi[q, r]
@@ -206,12 +208,12 @@ def _bump(block, i, r, v):
 
 
 @njit(cache=True, fastmath=_SIMD, _nrt=False)
-def _add_block(block, psi, coef, m0, m1, dv, aux, bi):
+def _add_block(sz, block, psi, coef, m0, m1, dv, aux, bi):
     """block[i, r] += Σ_{m0 ≤ m < m1} coef[m, i] ψ_m,r; aux[bi, 2 + i] (‖J_i‖²) += the
     change.  Four stages a pass, summed in registers (a pass short of four adds 0·ψ); with
     more than four, the sum so far waits in ``dv`` (scratch of the block's shape)."""
-    n = psi.shape[1]
-    for i in range(aux.shape[1] - 2):
+    n = core_sizes(sz)[NACT]
+    for i in range(core_sizes(sz)[NSUB]):
         q = 0.0
         for m in range(m0, m1, 4):
             last = min(m + 4, m1) - 1
@@ -268,7 +270,7 @@ def _work_sizes(ns: int, nx: int, nu: int, nw: int, nsub: int, p: int, mmax: int
     """Float sizes of the scratch arrays :func:`_carve` cuts (in its order), and the ints."""
     floats = (ns * nx, ns * nx, ns * nx, nx, nx, nx, nu, nw, p, ns * p * mmax, ns * na,
               ns * (nact // na), ns * nact, lanes * nact, ns * lanes, ns, nsub, nsub, lanes,
-              nsub, ns * lanes, nx, nx, nu, npp)
+              nsub, ns * lanes, nx, nx, nu, npp, nsub)
     return floats, 2 * ns * p + nact
 
 
@@ -278,7 +280,7 @@ def _carve(wf, wi, ns, nx, nu, nw, nsub, p, mmax, nact, na, lanes, npp):
     ``wf``, ``wi`` (sizes of :func:`_work_sizes`).  Per stage q: kx, kxe, kxi (the plant's,
     the observer's explicit and implicit derivatives), the fuzzy factors and ψ, the forcing
     G; per step: X, R, XH (stage values), u, w, η̂, ẽ1, θᵀψ, Jᵀψ, f, the PI update's coef
-    and dv, DX/XF/UX/pb (the plug-ins' arguments)."""
+    and dv, DX/XF/UX/pb (the plug-ins' arguments), κ(ẽ1)."""
     o = 0
     kx = wf[o:o + ns * nx].reshape((ns, nx))
     o += ns * nx
@@ -315,17 +317,19 @@ def _carve(wf, wi, ns, nx, nu, nw, nsub, p, mmax, nact, na, lanes, npp):
     o += ns * lanes
     DX, XF, UX, pb = wf[o:o + nx], wf[o + nx:o + 2 * nx], wf[o + 2 * nx:o + 2 * nx + nu], \
         wf[o + 2 * nx + nu:o + 2 * nx + nu + npp]
+    o += 2 * nx + nu + npp
+    kap = wf[o:o + nsub]
     starts = wi[:ns * p].reshape((ns, p))
     lens = wi[ns * p:2 * ns * p].reshape((ns, p))
     rows = wi[2 * ns * p:2 * ns * p + nact]
     return ((kx, kxe, kxi, X, R, XH, u, w, eta, vals, wa, wb, psi, dv, G, pd, e1, fhat, gather,
-             ftrue, coef, DX, XF, UX, pb), (starts, lens, rows))
+             ftrue, coef, DX, XF, UX, pb, kap), (starts, lens, rows))
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def _stage_values(q, dt, tab, x, xh, bi, kx, kxe, kxi, X, R):
+def _stage_values(q, nx, dt, tab, x, xh, bi, kx, kxe, kxi, X, R):
     """Stage q's plant state X and the observer's R (before its implicit correction)."""
-    for i in range(X.shape[0]):
+    for i in range(nx):
         acc_x = x[bi, i]
         acc_h = xh[bi, i]
         for l in range(q):
@@ -337,23 +341,25 @@ def _stage_values(q, dt, tab, x, xh, bi, kx, kxe, kxi, X, R):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def _stage_correction(q, ci, cf, gains, tab, orders, offsets, X, R, XH, noise, step, bi, e1,
-                      kxi):
+def _stage_correction(q, sz, ci, cf, gains, tab, X, R, XH, noise, step, bi, e1, kap, kxi):
     """Solve the implicit corrective term of stage q per subsystem (module docstring, 2.);
     returns False if a solve did not converge."""
     base, term = ci[_CI_KBASE], ci[_CI_KTERM]
     mu, k_o, eps0, pexp = cf[_CF_MU], cf[_CF_KO], cf[_CF_EPS0], cf[_CF_P]
     g = cf[_CF_DT] * tab[1, q, q]
+    nx, nsub = core_sizes(sz)[NX], core_sizes(sz)[NSUB]
+    offsets, sub_of, pos_of, _ = chain_layout(sz)
     ok = True
-    for i in range(gains.shape[0]):
-        o, n = offsets[i], orders[i]
-        e, kap, conv = kappa_solve(base, term, R[o] - (X[o] + noise[step, bi, i]),
-                                   g * gains[i, 0], mu, k_o, eps0, pexp)
+    for i in range(nsub):
+        o = offsets[i]
+        e, kap[i], conv = kappa_solve(base, term, R[o] - (X[o] + noise[step, bi, i]),
+                                      g * gains[i, 0], mu, k_o, eps0, pexp)
         ok = ok and conv
         e1[i] = e
-        for l in range(n):
-            kxi[q, o + l] = -gains[i, l] * kap
-            XH[o + l] = R[o + l] + g * kxi[q, o + l] if g != 0.0 else R[o + l]
+    for k in range(nx):  # state l of chain i: −L_i,l κ_i
+        i = sub_of[k]
+        kxi[q, k] = -gains[i, pos_of[k]] * kap[i]
+        XH[k] = R[k] + g * kxi[q, k] if g != 0.0 else R[k]
     return ok
 
 
@@ -372,26 +378,27 @@ def _stage_exogenous(road, bi, pos, w):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def _stage_fuzzy(q, s, adapt, c2, inv1, force, alpha, beta, fzi, fzf, eta, Jb, block, cell,
-                 plen, split, rows, starts, lens, vals, wa, wb, psi, gather, pd, G, e1, fhat):
+def _stage_fuzzy(sz, q, s, adapt, c2, inv1, force, alpha, beta, fzi, fzf, eta, Jb, block,
+                 cell, plen, rows, starts, lens, vals, wa, wb, psi, gather, pd, G, e1, fhat):
     """θᵀψ(η̂_q) of every subsystem from the PI state (eq. 5, 12, 40): memberships, the
     active cell (loaded into ``block``), ψ on it, Jᵀψ and the earlier stages' forcings;
     sets the stage's forcing G[q] and returns ψᵀψ."""
-    cell_memberships(fzi, fzf, eta, q, starts, lens, vals)
+    nsub, p, split = core_sizes(sz)[NSUB], core_sizes(sz)[NFUZZY], core_sizes(sz)[SPLIT]
+    cell_memberships(fzi, fzf, eta, q, starts, lens, vals, p)
     if _cell_moved(cell, starts, q):
         _switch_cell(Jb, block, cell, starts, q, fzi, plen, rows, adapt)
     kron_weights(lens, vals, q, 0, split, wa)
-    kron_weights(lens, vals, q, split, fzi.shape[0], wb)
-    _psi_cell(wa, wb, psi, q)
-    _gather_block(block, psi, q, gather)
+    kron_weights(lens, vals, q, split, p, wb)
+    _psi_cell(sz, wa, wb, psi, q)
+    _gather_block(sz, block, psi, q, gather)
     if not adapt:
-        for i in range(fhat.shape[0]):
+        for i in range(nsub):
             fhat[i] = gather[i]
         return 0.0
-    psq = psi_dot(starts, lens, vals, q, q)
+    psq = psi_dot(starts, lens, vals, q, q, p)
     for l in range(q):
-        pd[l] = 0.0 if beta[q, l] == 0.0 else beta[q, l] * psi_dot(starts, lens, vals, l, q)
-    for i in range(fhat.shape[0]):
+        pd[l] = 0.0 if beta[q, l] == 0.0 else beta[q, l] * psi_dot(starts, lens, vals, l, q, p)
+    for i in range(nsub):
         ipsi = alpha[q] * s * gather[i]
         for l in range(q):
             ipsi += pd[l] * G[l, i]
@@ -405,36 +412,35 @@ def _advance_range(b0, b1, plant_tag, ctrl_tag, model, state, inputs, outputs, n
                    rec_every):
     """Integrate elements b0..b1-1 ``n_steps`` steps in place (module docstring).
 
-    ``model`` = (ci, cf, pp, cp, fzi, fzf, gains, tab, pi, shape): configuration, plant and
-    controller parameters, fuzzy tables, gain vectors L_i, the method's tableau, the PI law's
-    stage coefficients [alpha | beta] and the cell's shape [n_active, split, n_a, lens…].
+    ``model`` = (ci, cf, pp, cp, fzi, fzf, gains, tab, pi, plen, sz): configuration, plant
+    and controller parameters, fuzzy tables, gain vectors L_i, the method's tableau, the PI
+    law's stage coefficients [alpha | beta], the cell's per-input counts and the sizes
+    (:mod:`afo_gym.sizes`: compile-time constants, so every small loop's trip count is).
     ``state`` = (x, xh, u, aux, status, road_pos, J, blocks, cells, road, wf, wi): the state,
     then float and int scratch buffers.  ``inputs`` = (u_ext, noise, active).  ``outputs`` =
     (rec, tnorm, tfhat): records every ``rec_every`` steps (if > 0), and ‖θ‖ and θᵀψ(η̂) of
     the final state (if non-empty).  Allocates nothing and runs without numba's reference
     counting (``_nrt=False``): every array it touches is the caller's.
     """
-    ci, cf, pp, cp, fzi, fzf, gains, tab, pi, shape = model
+    ci, cf, pp, cp, fzi, fzf, gains, tab, pi, plen, sz = model
     x, xh, u_out, aux, status, road_pos, J, blocks, cells, road, wf, wi = state
     u_ext, noise, active = inputs
     rec, tnorm, tfhat = outputs
     adapt = ci[_CI_ADAPT] == 1
     feedback = ci[_CI_FEEDBACK]
-    nsub, nx, nu, nw = gains.shape[0], x.shape[1], u_out.shape[1], road.shape[2]
-    orders = ci[_CI_HEAD:_CI_HEAD + nsub]
-    offsets = ci[_CI_HEAD + nsub:_CI_HEAD + 2 * nsub]
+    # ψ on a cell = wa (inputs < split, na values) ⊗ wb; all constants of the compiled code
+    nx, nu, nw, nsub, p, nact, split, na, lanes = core_sizes(sz)
+    ns = tab.shape[2]
+    sub_of, last = chain_layout(sz)[1], chain_layout(sz)[3]
     eta_idx = ci[_CI_HEAD + 2 * nsub:]
     dt, c1, c2, sigma, bound = cf[_CF_DT], cf[_CF_C1], cf[_CF_C2], cf[_CF_SIGMA], cf[_CF_BOUND]
     inv1 = 1.0 / (1.0 + c2 * sigma)
     force = c1 * inv1          # b of the module docstring
-    ns = tab.shape[2]
-    nact, split, na = shape[0], shape[1], shape[2]  # ψ on a cell = wa (inputs < split) ⊗ wb
-    plen = shape[3:]
     alpha, beta = pi[:, 0], pi[:, 1:]
-    fw, iw = _carve(wf, wi, ns, nx, nu, nw, nsub, eta_idx.shape[0], fzi.shape[1] - 3, nact,
-                    na, J.shape[2], pp.shape[1])
+    fw, iw = _carve(wf, wi, ns, nx, nu, nw, nsub, p, fzi.shape[1] - 3, nact, na, lanes,
+                    pp.shape[1])
     (kx, kxe, kxi, X, R, XH, u, w, eta, vals, wa, wb, psi, dv, G, pd, e1, fhat, gather,
-     ftrue, coef, DX, XF, UX, pb) = fw
+     ftrue, coef, DX, XF, UX, pb, kap) = fw
     starts, lens, rows = iw
 
     for bi in range(b0, b1):
@@ -455,9 +461,9 @@ def _advance_range(b0, b1, plant_tag, ctrl_tag, model, state, inputs, outputs, n
             control_law(ctrl_tag, t, XF, UX, cp, u)
             ok = True
             for q in range(ns):
-                _stage_values(q, dt, tab, x, xh, bi, kx, kxe, kxi, X, R)
-                if not _stage_correction(q, ci, cf, gains, tab, orders, offsets, X, R, XH,
-                                         noise, step, bi, e1, kxi):
+                _stage_values(q, nx, dt, tab, x, xh, bi, kx, kxe, kxi, X, R)
+                if not _stage_correction(q, sz, ci, cf, gains, tab, X, R, XH, noise, step, bi,
+                                         e1, kap, kxi):
                     status[bi] = Status.SOLVE_FAILED
                     ok = False
                     break
@@ -465,17 +471,14 @@ def _advance_range(b0, b1, plant_tag, ctrl_tag, model, state, inputs, outputs, n
                 for l in range(ns):
                     node += tab[0, q, l]
                 _stage_exogenous(road, bi, road_pos[bi] + 2.0 * node, w)
-                for j in range(eta_idx.shape[0]):
+                for j in range(p):
                     k = eta_idx[j]
                     eta[j] = XH[k] if k < nx else u[k - nx]
-                psq = _stage_fuzzy(q, s, adapt, c2, inv1, force, alpha, beta, fzi, fzf, eta,
-                                   Jb, block, cell, plen, split, rows, starts, lens, vals, wa,
-                                   wb, psi, gather, pd, G, e1, fhat)
-                for i in range(nsub):  # explicit derivatives: the chain shift plus θᵀψ (eq. 10)
-                    o, n = offsets[i], orders[i]
-                    for l in range(n - 1):
-                        kxe[q, o + l] = XH[o + l + 1]
-                    kxe[q, o + n - 1] = fhat[i]
+                psq = _stage_fuzzy(sz, q, s, adapt, c2, inv1, force, alpha, beta, fzi, fzf,
+                                   eta, Jb, block, cell, plen, rows, starts, lens, vals, wa, wb,
+                                   psi, gather, pd, G, e1, fhat)
+                for k in range(nx):  # explicit derivatives: the chain shift plus θᵀψ (eq. 10)
+                    kxe[q, k] = fhat[sub_of[k]] if last[k] else XH[k + 1]
                 plant_rhs(plant_tag, t + node * dt, X, u, w, pb, DX)
                 for i in range(nx):
                     kx[q, i] = DX[i]
@@ -491,14 +494,14 @@ def _advance_range(b0, b1, plant_tag, ctrl_tag, model, state, inputs, outputs, n
                     _record(rec, step // rec_every, bi, t, X, XH, u, fhat, ftrue, th2)
             if not ok:
                 break
-            if not _commit(bi, dt, tab, x, xh, kx, kxe, kxi, bound, status, X, R):
+            if not _commit(bi, ns, nx, dt, tab, x, xh, kx, kxe, kxi, bound, status, X, R):
                 break
             for i in range(nu):
                 u_out[bi, i] = u[i]
             aux[bi, _AUX_T] = t + dt
             road_pos[bi] += 2
             if adapt:
-                _adapt(bi, s, alpha, beta, G, psi, starts, Jb, block, cell, fzi, plen, rows,
+                _adapt(sz, bi, s, alpha, beta, G, psi, starts, Jb, block, cell, fzi, plen, rows,
                        coef, dv, aux, status)
     if tnorm.shape[0] > 0:
         for bi in range(b0, b1):
@@ -527,11 +530,10 @@ def _record(rec, row, bi, t, X, XH, u, fhat, ftrue, th2):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def _commit(bi, dt, tab, x, xh, kx, kxe, kxi, bound, status, xn, xhn):
+def _commit(bi, ns, nx, dt, tab, x, xh, kx, kxe, kxi, bound, status, xn, xhn):
     """x, x̂ at the end of the step from the stage derivatives (``xn``, ``xhn``: scratch);
     False (and the status set, the state left as it was) if the plant or the observer left
     the finite/bounded range."""
-    ns, nx = tab.shape[2], x.shape[1]
     for i in range(nx):
         acc_x = x[bi, i]
         acc_h = xh[bi, i]
@@ -554,10 +556,10 @@ def _commit(bi, dt, tab, x, xh, kx, kxe, kxi, bound, status, xn, xhn):
 
 
 @njit(cache=True, inline="always", _nrt=False)
-def _adapt(bi, s, alpha, beta, G, psi, starts, Jb, block, cell, fzi, plen, rows, coef, dv,
+def _adapt(sz, bi, s, alpha, beta, G, psi, starts, Jb, block, cell, fzi, plen, rows, coef, dv,
            aux, status):
     """The PI law's step: s ← R(−a h) s and J += the stage forcings / s (module docstring)."""
-    ns, nsub = alpha.shape[0] - 1, aux.shape[1] - 2
+    ns, nsub = alpha.shape[0] - 1, core_sizes(sz)[NSUB]
     s_new = alpha[ns] * s
     for l in range(ns):
         for i in range(nsub):
@@ -566,12 +568,12 @@ def _adapt(bi, s, alpha, beta, G, psi, starts, Jb, block, cell, fzi, plen, rows,
     for l in range(ns):
         same_cell = same_cell and not _cell_moved(cell, starts, l)
     if same_cell:
-        _add_block(block, psi, coef, 0, ns, dv, aux, bi)
+        _add_block(sz, block, psi, coef, 0, ns, dv, aux, bi)
     else:
         for l in range(ns):
             if _cell_moved(cell, starts, l):
                 _switch_cell(Jb, block, cell, starts, l, fzi, plen, rows, True)
-            _add_block(block, psi, coef, l, l + 1, dv, aux, bi)
+            _add_block(sz, block, psi, coef, l, l + 1, dv, aux, bi)
     if s_new < 1e-100:  # fold the scale back into J before it underflows
         _move_block(Jb, block, cell, fzi, plen, rows, True)
         cell[0] = -1
@@ -593,28 +595,27 @@ def _theta_element(bi, model, state, eta, starts, lens, vals, rows, wa, wb, psi,
                    fhat):
     """‖θ‖ (all subsystems) and θ_iᵀψ(η̂) at the current state of element ``bi`` (row 0 of
     the fuzzy scratch arrays is used)."""
-    ci, cf, fzi, fzf, gains, shape = model[0], model[1], model[4], model[5], model[6], \
-        model[9]
+    ci, cf, fzi, fzf, plen, sz = model[0], model[1], model[4], model[5], model[9], model[10]
     x, xh, u, aux, J, blocks, cells = state[0], state[1], state[2], state[3], state[6], \
         state[7], state[8]
     adapt = ci[_CI_ADAPT] == 1
-    nsub, nx = gains.shape[0], x.shape[1]
-    offsets = ci[_CI_HEAD + nsub:_CI_HEAD + 2 * nsub]
+    nx, nsub = core_sizes(sz)[NX], core_sizes(sz)[NSUB]
+    p, split = core_sizes(sz)[NFUZZY], core_sizes(sz)[SPLIT]
+    offsets = chain_layout(sz)[0]
     eta_idx = ci[_CI_HEAD + 2 * nsub:]
     c2, sigma = cf[_CF_C2], cf[_CF_SIGMA]
     inv1 = 1.0 / (1.0 + c2 * sigma)
-    split, plen = shape[1], shape[3:]
-    for j in range(eta_idx.shape[0]):
+    for j in range(p):
         k = eta_idx[j]
         eta[j] = xh[bi, k] if k < nx else u[bi, k - nx]
-    cell_memberships(fzi, fzf, eta, 0, starts, lens, vals)
+    cell_memberships(fzi, fzf, eta, 0, starts, lens, vals, p)
     if _cell_moved(cells[bi], starts, 0):
         _switch_cell(J[bi], blocks[bi], cells[bi], starts, 0, fzi, plen, rows, adapt)
     kron_weights(lens, vals, 0, 0, split, wa)
-    kron_weights(lens, vals, 0, split, fzi.shape[0], wb)
-    _psi_cell(wa, wb, psi, 0)
-    _gather_block(blocks[bi], psi, 0, g)
-    psq = psi_dot(starts, lens, vals, 0, 0)
+    kron_weights(lens, vals, 0, split, p, wb)
+    _psi_cell(sz, wa, wb, psi, 0)
+    _gather_block(sz, blocks[bi], psi, 0, g)
+    psq = psi_dot(starts, lens, vals, 0, 0, p)
     s = aux[bi, _AUX_S]
     th2 = 0.0
     for i in range(nsub):
@@ -632,11 +633,11 @@ def _theta_element(bi, model, state, eta, starts, lens, vals, rows, wa, wb, psi,
 @njit(cache=True, _nrt=False)
 def _theta_stats(b0, b1, model, state, norm, fhat):
     """‖θ‖ and θ_iᵀψ(η̂) at the current state of elements b0..b1-1 (scratch: the state's)."""
-    fzi, pp, gains, tab, shape = model[4], model[2], model[6], model[7], model[9]
-    x, u, J, road, wf, wi = state[0], state[2], state[6], state[9], state[10], state[11]
-    fw, iw = _carve(wf, wi, tab.shape[2], x.shape[1], u.shape[1], road.shape[2],
-                    gains.shape[0], fzi.shape[0], fzi.shape[1] - 3, shape[0], shape[2],
-                    J.shape[2], pp.shape[1])
+    fzi, pp, sz = model[4], model[2], model[10]
+    wf, wi = state[10], state[11]
+    nx, nu, nw, nsub, p, nact, _, na, lanes = core_sizes(sz)
+    fw, iw = _carve(wf, wi, model[7].shape[2], nx, nu, nw, nsub, p, fzi.shape[1] - 3, nact, na,
+                    lanes, pp.shape[1])
     for bi in range(b0, b1):
         _theta_element(bi, model, state, fw[8], iw[0], iw[1], fw[9], iw[2], fw[10], fw[11],
                        fw[12], fw[18], norm, fhat)
@@ -734,7 +735,12 @@ class Simulator:
         leak = observer.sigma * observer.c1 / (1.0 + observer.c2 * observer.sigma)
         self._pi = _pi_table(self._tab, self.dt, leak)
         plen, n_active, split, na = _cell_shape(self._fzi)
-        self._shape = np.concatenate([[n_active, split, na], plen]).astype(np.int64)
+        self._plen = plen
+        #: The core's sizes, compile-time constants of its code (:mod:`afo_gym.sizes`).
+        self.sizes = Sizes(observer.orders, n_states=nx, n_inputs=plant.n_inputs,
+                           n_exogenous=plant.n_exogenous, n_subsystems=nsub,
+                           n_fuzzy=observer.grid.n_inputs,
+                           n_active=n_active, split=split, n_a=na, lanes=lanes)
         # Scratch of the core, one row per thread (the core allocates nothing).
         floats, ints = _work_sizes(self._tab.shape[2], nx, plant.n_inputs, plant.n_exogenous,
                                    nsub, observer.grid.n_inputs, self._fzi.shape[1] - 3,
@@ -753,12 +759,12 @@ class Simulator:
     # The compiled core's grouped arguments (see _advance_range).
 
     def model_args(self, controller: Controller | None = None) -> tuple:
-        """(ci, cf, pp, cp, fzi, fzf, gains, tab, pi, shape) for ``controller`` (hold by
-        default)."""
+        """(ci, cf, pp, cp, fzi, fzf, gains, tab, pi, plen, sizes) for ``controller`` (hold
+        by default)."""
         ctrl = controller or _HOLD
         return (self._ci[int(ctrl.feedback == "estimate")], self._cf, self.plant_params,
                 ctrl.params, self._fzi, self._fzf, self._gains, self._tab, self._pi,
-                self._shape)
+                self._plen, self.sizes)
 
     def state_args(self) -> tuple:
         """(x, xh, u, aux, status, road_pos, J, blocks, cells, road, wf, wi), updated in

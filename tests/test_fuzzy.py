@@ -71,7 +71,7 @@ def _sparse(grid: FuzzyGrid, eta: np.ndarray) -> tuple[np.ndarray, tuple]:
     starts, lens = np.zeros((1, p), np.int64), np.zeros((1, p), np.int64)
     vals = np.zeros((1, p, mmax))
     idx, w = np.zeros(grid.n_active, np.int64), np.zeros((1, grid.n_active))
-    cell_memberships(fzi, fzf, eta, 0, starts, lens, vals)
+    cell_memberships(fzi, fzf, eta, 0, starts, lens, vals, p)
     n = kron_rows(fzi, starts[0], lens[0], idx)
     assert kron_weights(lens, vals, 0, 0, p, w) == n == grid.n_active
     w = w[0]
@@ -140,8 +140,8 @@ def test_psi_dot_equals_dense_product(name):
             _, fa = _sparse(grid, eta[a])
             _, fb = _sparse(grid, eb)
             rows = [np.concatenate([x, y]) for x, y in zip(fa, fb, strict=True)]
-            np.testing.assert_allclose(psi_dot(*rows, 0, 1), psi[a] @ pb, rtol=1e-12,
-                                       atol=1e-15)
+            np.testing.assert_allclose(psi_dot(*rows, 0, 1, grid.n_inputs), psi[a] @ pb,
+                                       rtol=1e-12, atol=1e-15)
 
 
 def test_out_of_universe_inputs_saturate():

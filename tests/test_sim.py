@@ -1,14 +1,21 @@
 """The compiled batched core against the dense reference; batching, status flags, validation."""
 
+from dataclasses import astuple, dataclass
+
 import numpy as np
 import pytest
+from numba import njit
 
 from afo_gym._reference import DenseReference
 from afo_gym.control import Controller
+from afo_gym.fuzzy import FuzzyGrid, TriangularPartition
+from afo_gym.observer import ObserverConfig
 from afo_gym.paper import example1_observer, example2_observer
-from afo_gym.plants import HALF_CAR, MASS_SPRING_DAMPER
+from afo_gym.plants import HALF_CAR, MASS_SPRING_DAMPER, PlantSpec, register_plant
 from afo_gym.roads import BumpRoad
 from afo_gym.sim import PARALLEL_MIN_BATCH, Simulator, Status, sensor_noise
+from afo_gym.sizes import FIELDS as SIZE_FIELDS
+from afo_gym.sizes import Sizes
 
 OK, OBSERVER_DIVERGED, PLANT_DIVERGED = Status.OK, Status.OBSERVER_DIVERGED, \
     Status.PLANT_DIVERGED
@@ -70,6 +77,78 @@ def test_core_matches_dense_reference(example, method, adaptation):
                                rtol=1e-9, atol=1e-12)
     if adaptation:  # the comparison is not vacuous: θ moved away from θ₀
         assert abs(slow.theta_norm[-1, 0] - slow.theta_norm[0, 0]) > 1e-3
+
+
+@dataclass(frozen=True)
+class _ChainsParams:
+    a: float = 0.5
+    b: float = 0.3
+
+    def to_array(self) -> np.ndarray:
+        return np.array(astuple(self))
+
+
+@njit
+def _chains_f(x, u, p, out):
+    out[0] = -x[0] + p[0] * np.sin(x[1]) + u[0]
+    out[1] = -x[1] - 2.0 * x[2] - 1.5 * x[3] + p[1] * np.cos(x[0]) + u[0]
+
+
+@njit
+def _chains_rhs(t, x, u, w, p, dx):
+    """A chain of order 1 (x1) beside one of order 3 (x2, x3, x4), coupled through f (the
+    core allocates nothing: dx[:2] holds f first)."""
+    _chains_f(x, u, p, dx)
+    dx[3] = dx[1]
+    dx[1], dx[2] = x[2], x[3]
+
+
+CHAINS = register_plant(PlantSpec("test_unequal_chains", (1, 3), 1, _chains_rhs, _chains_f,
+                                  _ChainsParams))
+
+
+@pytest.mark.parametrize("method", ["rk4", "imex"])
+def test_core_matches_dense_reference_on_unequal_chains(method):
+    """Chains of orders 1 and 3: the core's compile-time chain layout (which state belongs to
+    which chain, where each chain starts and ends) gives the dense reference's trajectories,
+    θᵀψ and ‖θ‖ to 1e-9, with adaptation on (θ moves) and x̂(0) ≠ x(0) on the unmeasured
+    states (ẽ1(0) = 0: no cancellation at θ = 0, see _assert_match)."""
+    grid = FuzzyGrid((TriangularPartition.uniform(-1.0, 1.0, 3),
+                      TriangularPartition.uniform(-1.0, 1.0, 3)))
+    obs = ObserverConfig(orders=(1, 3), grid=grid, eta_index=(0, 1), kappa="T1.1", k=4.0,
+                         c1=20.0, c2=1.0)
+    dt, n, ctrl = 2e-3, 1000, Controller.square_wave(1.0, 1.0)
+    x0, xh0 = np.array([0.3, -0.2, 0.1, 0.0]), np.array([0.3, -0.2, -0.3, 0.4])
+    sim = Simulator(CHAINS, obs, 1, dt, method)
+    assert sim.sizes.orders == (1, 3)
+    sim.reset(x0, xh0, u0=[1.0])
+    fast = sim.advance(n, controller=ctrl, record_every=1)
+    ref = DenseReference(CHAINS, obs, dt, method)
+    ref.reset(x0, xh0, u0=[1.0])
+    slow = ref.run(n, controller=ctrl)
+    _assert_match(fast, slow)
+    assert slow.theta_norm[-1, 0] > 0.1  # θ moved (from θ₀ = 0)
+    assert np.abs(slow.x_hat - slow.x).max() > 0.1  # the estimate is not the state
+
+
+def test_sizes_are_the_problems_and_name_their_compiled_core():
+    """The core's compile-time sizes come from the plant and the grid; another grid shape
+    gives another numba type (another compiled core), while the batch size, dt, the method
+    and a grid of the same cell shape do not; Sizes takes no other keyword."""
+    half = Simulator(HALF_CAR, example2_observer(), 1, 1e-3, "rk4")
+    assert half.sizes.orders == (2, 2, 2, 2)
+    assert dict(zip(SIZE_FIELDS, half.sizes.values, strict=True)) == dict(
+        n_states=8, n_inputs=2, n_exogenous=2, n_subsystems=4, n_fuzzy=8, n_active=256,
+        split=4, n_a=16, lanes=4)
+    five = Simulator(HALF_CAR, example2_observer(m=5), 1, 1e-3, "rk4")
+    assert five.sizes.numba_type == half.sizes.numba_type  # 5 triangles: the same 2⁸ cell
+    msd = Simulator(MASS_SPRING_DAMPER, example1_observer(), 1, 1e-3, "rk4")
+    assert msd.sizes.numba_type != half.sizes.numba_type
+    for other in (Simulator(MASS_SPRING_DAMPER, example1_observer(), 3, 1e-2, "imex"),
+                  Simulator(MASS_SPRING_DAMPER, example1_observer(), 1, 1e-3, "euler")):
+        assert other.sizes.numba_type == msd.sizes.numba_type
+    with pytest.raises(TypeError, match="exactly"):
+        Sizes((2,), n_states=2)
 
 
 def test_core_matches_reference_through_scale_folding():
