@@ -5,7 +5,9 @@ plant/observer pairs; every caller (the paper's reproductions, the single env, t
 env) goes through :class:`Simulator`.  The core is written once against the plug-in kernels
 of :mod:`afo_gym.plugins`: the plant (:class:`~afo_gym.plants.base.PlantSpec`), the in-loop
 controller (:class:`~afo_gym.control.ControllerSpec`), the corrective term κ (a row of
-:data:`afo_gym.observer.KAPPAS`) and the method (:data:`afo_gym.integrators.METHODS`).
+:data:`afo_gym.observer.KAPPAS`) and the method (:data:`afo_gym.integrators.METHODS`), and
+compiled for the problem's sizes (:mod:`afo_gym.sizes`: states, chains, fuzzy inputs, the
+active cell), which makes every small loop's trip count a constant of its code.
 
 Integration.  Every method is an additive Runge–Kutta scheme: an explicit tableau for the
 plant, θᵀψ(η̂), the chain shift and the PI law, and a diagonally implicit one for the output
@@ -75,8 +77,9 @@ class Status(IntEnum):
     SOLVE_FAILED = 3       # the implicit corrective-term equation did not converge
 
 
-# Layout of the integer configuration vector ``ci``: flags, then orders (nsub), offsets
-# (nsub) and the fuzzy inputs' indices into [x̂, u] (p).
+# Layout of the integer configuration vector ``ci``: flags, then the measured states (nsub)
+# and the fuzzy inputs' indices into [x̂, u] (p).  The chains' orders and the other sizes
+# are constants of the compiled code (:mod:`afo_gym.sizes`).
 _CI_ADAPT, _CI_FEEDBACK, _CI_KBASE, _CI_KTERM = range(4)
 _CI_HEAD = 4
 # Layout of the float configuration vector ``cf``.
@@ -92,7 +95,7 @@ _SIMD = {"reassoc", "contract", "nsz"}
 @njit(cache=True, inline="always")
 def output_index(ci, nsub):
     """The measured state of each subsystem, read from the configuration vector ``ci``."""
-    return ci[_CI_HEAD + nsub:_CI_HEAD + 2 * nsub]
+    return ci[_CI_HEAD:_CI_HEAD + nsub]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -432,7 +435,7 @@ def _advance_range(b0, b1, plant_tag, ctrl_tag, model, state, inputs, outputs, n
     nx, nu, nw, nsub, p, nact, split, na, lanes = core_sizes(sz)
     ns = tab.shape[2]
     sub_of, last = chain_layout(sz)[1], chain_layout(sz)[3]
-    eta_idx = ci[_CI_HEAD + 2 * nsub:]
+    eta_idx = ci[_CI_HEAD + nsub:]
     dt, c1, c2, sigma, bound = cf[_CF_DT], cf[_CF_C1], cf[_CF_C2], cf[_CF_SIGMA], cf[_CF_BOUND]
     inv1 = 1.0 / (1.0 + c2 * sigma)
     force = c1 * inv1          # b of the module docstring
@@ -602,7 +605,7 @@ def _theta_element(bi, model, state, eta, starts, lens, vals, rows, wa, wb, psi,
     nx, nsub = core_sizes(sz)[NX], core_sizes(sz)[NSUB]
     p, split = core_sizes(sz)[NFUZZY], core_sizes(sz)[SPLIT]
     offsets = chain_layout(sz)[0]
-    eta_idx = ci[_CI_HEAD + 2 * nsub:]
+    eta_idx = ci[_CI_HEAD + nsub:]
     c2, sigma = cf[_CF_C2], cf[_CF_SIGMA]
     inv1 = 1.0 / (1.0 + c2 * sigma)
     for j in range(p):
@@ -730,7 +733,7 @@ class Simulator:
                              observer.sigma, observer.divergence_bound])
         self._ci = {fb: np.concatenate([
             [int(bool(observer.adaptation)), fb, v.base, v.term_code],
-            observer.orders, plant.output_index, observer.eta_index]).astype(np.int64)
+            plant.output_index, observer.eta_index]).astype(np.int64)
             for fb in (0, 1)}
         leak = observer.sigma * observer.c1 / (1.0 + observer.c2 * observer.sigma)
         self._pi = _pi_table(self._tab, self.dt, leak)
