@@ -59,8 +59,7 @@ from afo_gym.integrators import METHODS
 from afo_gym.observer import ObserverConfig, kappa_solve
 from afo_gym.plants.base import PlantSpec, plant_f, plant_rhs, plant_spec
 from afo_gym.plugins import entry_point
-from afo_gym.sizes import LANES, NA, NACT, NSUB, NX, SPLIT, Sizes, chain_layout, core_sizes
-from afo_gym.sizes import P as NFUZZY
+from afo_gym.sizes import LANES, NA, NACT, NFUZZY, NSUB, NX, SPLIT, Sizes, chain_layout, core_sizes
 
 __all__ = ["Status", "Simulator", "Records", "METHODS", "PARALLEL_MIN_BATCH", "sensor_noise"]
 
@@ -714,9 +713,15 @@ class Simulator:
         self._fzi, self._fzf = observer.grid.tables()
         self._gains = observer.gains()
         nx, nsub, r = plant.n_states, observer.n_subsystems, observer.grid.n_rules
+        plen, n_active, split, na = _cell_shape(self._fzi)
+        self._plen = plen
+        #: The core's sizes, compile-time constants of its code (:mod:`afo_gym.sizes`).
+        self.sizes = Sizes(observer.orders, n_inputs=plant.n_inputs,
+                           n_exogenous=plant.n_exogenous, n_fuzzy=observer.grid.n_inputs,
+                           n_active=n_active, split=split, n_a=na)
+        lanes = self.sizes.lanes
         self.x = np.zeros((self.n, nx))
         self.x_hat = np.zeros((self.n, nx))
-        lanes = -(-nsub // 4) * 4  # θ lanes padded to 4s (SIMD)
         self._J = np.zeros((self.n, r, lanes))
         # Each element's J at its active cell, kept contiguous between calls of the core
         # (current there, stale in _J until written back); cell -1: none loaded.
@@ -737,13 +742,6 @@ class Simulator:
             for fb in (0, 1)}
         leak = observer.sigma * observer.c1 / (1.0 + observer.c2 * observer.sigma)
         self._pi = _pi_table(self._tab, self.dt, leak)
-        plen, n_active, split, na = _cell_shape(self._fzi)
-        self._plen = plen
-        #: The core's sizes, compile-time constants of its code (:mod:`afo_gym.sizes`).
-        self.sizes = Sizes(observer.orders, n_states=nx, n_inputs=plant.n_inputs,
-                           n_exogenous=plant.n_exogenous, n_subsystems=nsub,
-                           n_fuzzy=observer.grid.n_inputs,
-                           n_active=n_active, split=split, n_a=na, lanes=lanes)
         # Scratch of the core, one row per thread (the core allocates nothing).
         floats, ints = _work_sizes(self._tab.shape[2], nx, plant.n_inputs, plant.n_exogenous,
                                    nsub, observer.grid.n_inputs, self._fzi.shape[1] - 3,

@@ -18,7 +18,7 @@ from typing import Any
 from numba import types
 from numba.extending import NativeValue, models, overload, register_model, typeof_impl, unbox
 
-__all__ = ["Sizes", "SizesType", "core_sizes", "chain_layout", "FIELDS"]
+__all__ = ["Sizes", "SizesType", "core_sizes", "chain_layout", "FIELDS", "GIVEN"]
 
 #: The fields of :func:`core_sizes`, in its order: states, inputs, exogenous inputs,
 #: subsystems, fuzzy inputs p, rules of the active cell, the split of the inputs for
@@ -26,7 +26,9 @@ __all__ = ["Sizes", "SizesType", "core_sizes", "chain_layout", "FIELDS"]
 FIELDS = ("n_states", "n_inputs", "n_exogenous", "n_subsystems", "n_fuzzy", "n_active",
           "split", "n_a", "lanes")
 #: Their places in :func:`core_sizes` (constants of the compiled code).
-NX, NU, NW, NSUB, P, NACT, SPLIT, NA, LANES = range(len(FIELDS))
+NX, NU, NW, NSUB, NFUZZY, NACT, SPLIT, NA, LANES = range(len(FIELDS))
+#: The fields a :class:`Sizes` is given; the others follow from the chain orders.
+GIVEN = ("n_inputs", "n_exogenous", "n_fuzzy", "n_active", "split", "n_a")
 
 
 class SizesType(types.Type):
@@ -46,12 +48,19 @@ def _unbox_sizes(typ, obj, c):  # the numbers are in the type, nothing at run ti
 
 
 class Sizes:
-    """The core's sizes (:data:`FIELDS`) and the subsystems' chain ``orders``."""
+    """The core's sizes (:data:`FIELDS`) and the subsystems' chain ``orders``: given the
+    orders and :data:`GIVEN`; the states (Σ orders), the subsystems (one per chain) and
+    θ's ``lanes`` (the subsystems padded to 4s, for SIMD) follow."""
 
-    def __init__(self, orders: tuple[int, ...], **values: int) -> None:
-        if set(values) != set(FIELDS):
-            raise TypeError(f"Sizes takes exactly {FIELDS}, got {sorted(values)}")
+    def __init__(self, orders: tuple[int, ...], **given: int) -> None:
+        if set(given) != set(GIVEN):
+            raise TypeError(f"Sizes takes exactly {GIVEN}, got {sorted(given)}")
         self.orders = tuple(int(n) for n in orders)
+        n_sub = len(self.orders)
+        #: θ's lanes: the subsystems padded to 4s.
+        self.lanes = -(-n_sub // 4) * 4
+        values = {**given, "n_states": sum(self.orders), "n_subsystems": n_sub,
+                  "lanes": self.lanes}
         self.values = tuple(int(values[k]) for k in FIELDS)
         self.numba_type = SizesType(self.values, self.orders)
 
