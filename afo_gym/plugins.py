@@ -101,11 +101,25 @@ def lookup(tag_type: Any, kind: str) -> Any:
     return None
 
 
+def _tags_in(typ: Any) -> list[TagType]:
+    """The tag types in a numba type, in order: itself, or inside its tuples and the fields
+    of a StructRef (an env step's one argument, :mod:`afo_gym.bundle`)."""
+    if isinstance(typ, TagType):
+        return [typ]
+    if isinstance(typ, tuple | types.BaseTuple):
+        inner = typ if isinstance(typ, tuple) else typ.types
+    elif isinstance(typ, types.StructRef):
+        inner = list(typ.field_dict.values())
+    else:
+        return []
+    return [t for item in inner for t in _tags_in(item)]
+
+
 def compile_notice(dispatcher: Any, sig: tuple) -> str:
     """The line :func:`entry_point` prints when it compiles ``dispatcher`` for ``sig``:
     what (function and plug-ins), roughly how long, and where numba caches the result."""
     fn = dispatcher.py_func
-    tags = ", ".join(f"{t.kind} {t.plugin}" for t in sig if isinstance(t, TagType))
+    tags = ", ".join(f"{t.kind} {t.plugin}" for t in _tags_in(sig))
     where = getattr(dispatcher._cache, "_cache_path", None)
     return (f"afo-gym: compiling {fn.__module__}.{fn.__qualname__}" + (f" ({tags})" if tags
             else "") + " with numba, once: about 0.5-2 min; "

@@ -64,6 +64,10 @@ def test_help_explains_every_option(command, capsys):
     assert text.startswith(f"usage: afo-gym {command}")
     for action in p._actions:
         assert all(opt in text for opt in action.option_strings)
+    for action in p._actions:  # a flag's default ("--no-x ... (default: True)") would mislead
+        if action.nargs == 0 and action.option_strings and action.dest != "help":
+            shown = p.formatter_class("prog")._get_help_string(action)
+            assert "(default:" not in shown, action.option_strings
 
 
 def test_unknown_command_and_bad_arguments_are_named(capsys):
@@ -146,6 +150,20 @@ def test_compile_notice_names_the_function_the_plugins_and_the_cache():
     assert line.endswith(f"cached in {_advance_range._cache._cache_path} (set NUMBA_CACHE_DIR "
                          "to move it)")
     assert "\n" not in line
+
+
+def test_compile_notice_finds_the_plugins_inside_an_env_steps_bundle():
+    from numba import types
+
+    from afo_gym.bundle import BundleType
+    from afo_gym.envs.batch import _step_bundle
+
+    plant, task = Tag("plant", "toy", "0123456789ab"), Tag("task", "chase", "0123456789ab")
+    inner = BundleType([("tags", types.Tuple((plant.numba_type, task.numba_type))),
+                        ("sim", types.Tuple((types.float64[:],))), ("substeps", types.int64)])
+    line = compile_notice(_step_bundle, (inner, types.int64))
+    assert line.startswith("afo-gym: compiling afo_gym.envs.batch._step_bundle (plant toy, task "
+                           "chase) with numba")
 
 
 NOTICE_PROBE = """

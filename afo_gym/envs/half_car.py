@@ -258,7 +258,7 @@ class HalfCarEnv(AFOEnv):
     y = [x1, x3, x5, x7]; the agent sees ONLY those estimates x̂ (``observe="estimate"``).
     Plant and observer are integrated together by RK4 in two substeps of ``dt`` = 2.5 ms
     inside each control period (5 ms), the force held over it; against ``dt`` = 1 ms the
-    trajectories differ by < 2e-5 of their range (tests/test_envs.py).  With ``dt=None``
+    trajectories differ by < 2e-5 of their range (tests/test_envs.py).  With ``method=None``
     (the default) a stiff or non-smooth corrective term gets ``method="imex"`` (the output
     injection implicit), whose step is bounded by the observer's own time scale, 2/k
     (``ObserverConfig.stable_step``); at most 1000 steps per control period

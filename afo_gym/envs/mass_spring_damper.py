@@ -173,7 +173,7 @@ class MassSpringDamperEnv(AFOEnv):
     paper's constants and disturbance d(t) = 0.2 sin(2t) e^(−0.1t).  The position is
     measured; the adaptive fuzzy observer (42) (arctan sliding term T1.5, η̂ = [x̂1, x̂2, u],
     125 rules) estimates the state, and the agent sees only the estimate.  Inside a 10 ms
-    control period, ``dt=None`` (default) integrates with ``method="imex"`` when the
+    control period, ``method=None`` (default) integrates with ``method="imex"`` when the
     corrective term is stiffer than RK4 can take at 5 ms (the arctan term with k_o = 1000,
     μ = 1 is), else RK4; at most 1000 steps per control period.
 

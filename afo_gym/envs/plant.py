@@ -170,8 +170,9 @@ class PlantEnv(AFOEnv):
     name) starts at ``x0`` (± ``init_state_std``) with the observer at ``x_hat0``; its
     default observer design (``PlantSpec.default_observer``, overridable by the observer
     keywords) estimates the state from y = the first state of each chain; the agent sees ONLY
-    the estimates.  The exogenous input is zero.  ``dt=None`` integrates with one RK4 step
-    per control period, refined for a stiff corrective term.
+    the estimates.  The exogenous input is zero.  ``method=None`` integrates by RK4, or by
+    IMEX where κ is stiff or non-smooth; ``dt=None``: one step per control period, refined to
+    the method's stable step.
 
     ## Action Space
     ``Box(-1, 1, (n_inputs,), float32)``, scaled by ``max_force``; clipped, NaN/inf raise.

@@ -145,7 +145,8 @@ def inverted_pendulum(render_mode: str | None = None, env_kwargs: dict[str, Any]
     Box(-1, 1, (1,)): the cart force is 3·a.
 
     ## Observation Space
-    Box(-inf, inf, (4,)): [x̂, θ̂, ẋ̂, θ̂̇], the stock layout filled with estimates.
+    Box(-1e6, 1e6, (4,)): [x̂, θ̂, ẋ̂, θ̂̇], the stock layout filled with estimates (the stock
+    ±inf bounds cut to ±``divergence_bound``).
 
     ## Rewards
     The stock env's: +1 per step while the pole is up.
