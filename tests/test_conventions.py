@@ -7,7 +7,6 @@ numba compile); settings that only change values share the compiled kernels.
 
 from __future__ import annotations
 
-import copy
 import importlib.util
 import re
 import runpy
@@ -166,7 +165,7 @@ def test_vector_human_rendering_shows_the_first_elements(monkeypatch):
     venv = gym.make_vec(MSD, num_envs=2, render_mode="human")
     venv.reset(seed=0)
     venv.step(np.zeros((2, 1)))
-    assert venv.render() is None and len(shown) == 2  # one frame per step, and render()
+    assert venv.render() is None and len(shown) == 3  # reset, step and render(): a frame each
     single = gym.make(MSD, render_mode="rgb_array")
     single.reset(seed=0)
     width = single.render().shape[1]
@@ -362,12 +361,11 @@ def test_a_vector_env_too_large_for_memory_is_refused_before_allocating():
         gym.make_vec(HC, num_envs=2, kappa="T1.5", method="rk4", max_episode_steps=10 ** 6)
 
 
-def test_a_single_env_with_a_time_limit_too_long_for_its_table_is_refused_at_reset():
-    env = HalfCarEnv()
-    env.spec = copy.deepcopy(gym.spec(HC))  # as gym.make gives it, with a longer limit
-    env.spec.max_episode_steps = MAX_TABLE_POINTS
+def test_a_horizon_too_long_for_its_table_is_refused_when_the_env_is_made():
     with pytest.raises(ValueError, match="MAX_TABLE_POINTS"):
-        env.reset(seed=0)
+        gym.make(HC, horizon=MAX_TABLE_POINTS)
+    with pytest.raises(ValueError, match="MAX_TABLE_POINTS"):
+        gym.make_vec(HC, num_envs=1, max_episode_steps=MAX_TABLE_POINTS)
 
 
 @pytest.mark.parametrize("eps0", [1e-300, 1e-13, 0.0, -1.0])

@@ -196,6 +196,27 @@ def test_sprung_mass_mismatch_applies_to_plant_only():
     assert len(masses) == 4 and all(0.8 * 575 <= m <= 1.2 * 575 for m in masses)
 
 
+def test_a_road_covers_the_horizon_and_an_env_run_past_it_warns():
+    """A single env plans its road for ``horizon`` steps (default 1000): told 2000, the ISO
+    road goes on varying after step 1000 and equals the 1000-step plan's up to there (to
+    rounding); run past its plan, the env says so once."""
+    env = gym.make("AFO-HalfCar-v0", road="iso8608", max_episode_steps=2000, horizon=2000)
+    env.reset(seed=0)
+    long = np.array([env.step(np.zeros(2))[4]["road"] for _ in range(2000)])
+    assert long[1000:].std(axis=0).min() > 0.3 * long[:1000].std(axis=0).max()
+    short = gym.make("AFO-HalfCar-v0", road="iso8608", max_episode_steps=1100)
+    short.reset(seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        road = np.array([short.step(np.zeros(2))[4]["road"] for _ in range(1100)])
+    np.testing.assert_allclose(road[:1000], long[:1000], rtol=0, atol=1e-12)
+    assert np.ptp(road[1001:], axis=0).max() == 0.0  # the table's last height, held
+    assert [str(w.message).split(":")[0] for w in caught] == ["HalfCarEnv"]
+    assert "horizon=N with max_episode_steps=N" in str(caught[0].message)
+    with pytest.raises(ValueError, match="horizon"):
+        gym.make("AFO-HalfCar-v0", horizon=0)
+
+
 def test_iso_road_is_seeded_and_stays_in_bounds():
     env = gym.make("AFO-HalfCar-v0", road="iso8608", road_class="D", speed=25.0)
     obs_a, infos_a = rollout(env, BacksteppingController.from_env(env), seed=5)

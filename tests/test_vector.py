@@ -80,6 +80,58 @@ def test_same_step_autoreset_reports_final_obs():
     np.testing.assert_array_equal(obs, np.zeros((2, 8), np.float32))  # fresh episodes
 
 
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_autoreset_steps_give_what_gymnasiums_sync_vector_env_gives(mode):
+    """obs, rewards, flags and every info entry with its mask, final_info included, against
+    SyncVectorEnv over single envs, through two autoresets (SAME_STEP's final_info holds the
+    finished step's values, not the new episode's; NEXT_STEP's reset step carries the reset's
+    info, masks set)."""
+    env_id, n, horizon = "AFO-MassSpringDamper-v0", 2, 3
+    native = gym.make_vec(env_id, num_envs=n, max_episode_steps=horizon, autoreset_mode=mode,
+                          **KW[env_id])
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", max_episode_steps=horizon,
+                        vector_kwargs={"autoreset_mode": mode}, **KW[env_id])
+    assert native.get_attr("observation_space") == sync.get_attr("observation_space")
+    assert native.get_attr("action_space") == sync.get_attr("action_space")
+    native.reset(seed=3)
+    sync.reset(seed=3)
+    finals = 0
+    for a in actions_for(env_id, n, 2 * horizon + 2).astype(np.float32):
+        got, want = native.step(a), sync.step(a)
+        for g, w in zip(got[:4], want[:4], strict=True):
+            np.testing.assert_array_equal(g, w)
+        info, ref = got[4], want[4]
+        assert set(info) == set(ref)
+        for key in ref.keys() - {"final_info", "final_obs"}:
+            np.testing.assert_array_equal(np.asarray(info[key]), np.asarray(ref[key]), key)
+        if "final_obs" in ref:  # Sync's is an object array of the finished elements' obs
+            np.testing.assert_array_equal(info["final_obs"], np.stack(ref["final_obs"]))
+        if "final_info" in ref:
+            finals += 1
+            assert ref["final_info"]["reward_total"].min() < 0  # a real step's reward
+            for key, value in ref["final_info"].items():
+                np.testing.assert_array_equal(info["final_info"][key], value, key)
+    assert finals == (2 if mode == AutoresetMode.SAME_STEP else 0)
+
+
+def test_a_single_env_told_its_horizon_charges_a_termination_as_the_vector_env():
+    """gym.make does not tell an env its TimeLimit: with horizon=N a single env plans for N
+    steps as the vector env of max_episode_steps=N does (the penalty: the steps left of N)."""
+    kw = dict(plant="mass_spring_damper", x0=[0.5, 0.0], max_state=[0.45, 10.0],
+              termination_penalty=1.0)
+    venv = gym.make_vec("AFO-Plant-v0", num_envs=1, max_episode_steps=50, **kw)
+    venv.reset(seed=0)
+    _, want, term, _, info = venv.step(np.zeros((1, 1)))
+    assert term[0] and info["reward_termination"][0] == -49.0  # 50 − 1 steps left
+    env = gym.make("AFO-Plant-v0", max_episode_steps=50, horizon=50, **kw)
+    env.reset(seed=0)
+    _, got, term, _, info = env.step(np.zeros(1))
+    assert term and got == want[0] and info["reward_termination"] == -49.0
+    untold = gym.make("AFO-Plant-v0", max_episode_steps=50, **kw)
+    untold.reset(seed=0)
+    assert untold.step(np.zeros(1))[4]["reward_termination"] == -999.0  # of its default 1000
+
+
 def test_threaded_core_equals_serial(monkeypatch):
     n = 40
     kw = dict(num_envs=n, vectorization_mode="vector_entry_point", **KW["AFO-HalfCar-v0"])

@@ -14,6 +14,7 @@ every ``info`` value is a numpy value (arrays, ``np.float64``, ``np.int64``, ``n
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import gymnasium as gym
@@ -46,7 +47,8 @@ class AFOEnv(TaskAccess, gym.Env):
         self.render_mode = render_mode
         self.settings = settings_from_kwargs(self.settings_cls, kwargs, type(self).__name__)
         self.task = self.task_cls(self.settings)
-        check_batch_size(self.task, 1, self.task.default_horizon)
+        self._horizon = self.settings.horizon or self.task.default_horizon
+        check_batch_size(self.task, 1, self._horizon)
         self.metadata = {**type(self).metadata,
                          "render_fps": render_fps(self.settings.control_period)}
         high = self.task.obs_high.astype(np.float32)
@@ -69,16 +71,16 @@ class AFOEnv(TaskAccess, gym.Env):
         if seed is not None:
             seed = check_int("seed", seed, 0)
         check_options(options, ())
-        spec = self.spec
-        horizon = spec.max_episode_steps if spec is not None else None
         batch = self._batch
-        if batch is None or (horizon and horizon != batch.horizon):
-            batch = EpisodeBatch(self.task, 1, horizon)  # (size checked before any change)
+        if batch is None:
+            batch = EpisodeBatch(self.task, 1, self._horizon)
         super().reset(seed=seed)
         self._batch = batch
         batch.rngs[0] = self.np_random
         batch.reset()
         obs, table = batch.evaluate()
+        if self.render_mode == "human":
+            self.render()
         return obs[0], batch.info(table, 0)
 
     def step(self, action: np.ndarray):
@@ -92,6 +94,12 @@ class AFOEnv(TaskAccess, gym.Env):
         if a.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
         obs, reward, terminated, table = batch.step(a.reshape(1, -1))
+        if batch.steps[0] == batch.horizon + 1:
+            warnings.warn(f"{type(self).__name__}: this episode has run past the {batch.horizon} "
+                          f"control steps it was planned for (its exogenous input holds its "
+                          f"last value, a termination is charged no steps left); gym.make does "
+                          f"not tell an env its max_episode_steps: give horizon=N with "
+                          f"max_episode_steps=N", stacklevel=2)
         info = batch.info(table, 0)
         if self.render_mode == "human":
             self.render()

@@ -52,7 +52,7 @@ from numba import njit, prange
 from numba.extending import overload
 
 from afo_gym import plugins
-from afo_gym._checks import all_finite, check_choice, check_keywords, check_number
+from afo_gym._checks import all_finite, check_choice, check_int, check_keywords, check_number
 from afo_gym.bundle import bundle
 from afo_gym.control import Controller
 from afo_gym.integrators import METHODS
@@ -103,6 +103,11 @@ class EnvSettings(DesignSettings):
     ``init_state_std`` in [0, 100], ``termination_penalty`` in [0, 1e6], the observer's
     ``k``, ``mu``, ``k_o``, ``eps0``, ``p``, ``c1``, ``c2``, ``sigma`` in [1e-12, 1e9] (a
     smaller ε₀, μ or k_o would underflow inside the corrective term's solve; k > 1).
+    ``horizon`` (an int ≥ 1): the control steps an episode is planned for, its exogenous
+    input's table (the road) and the steps a termination is charged for; None: the vector
+    env's ``max_episode_steps``, else the task's default (1000).  A single env made by
+    ``gym.make`` is not told its TimeLimit: for episodes longer than 1000 steps give both,
+    ``gym.make(id, max_episode_steps=N, horizon=N)`` (past its horizon an env warns).
     """
 
     observe: str = "estimate"
@@ -113,9 +118,12 @@ class EnvSettings(DesignSettings):
     noise_std: float = 0.0
     init_state_std: float = 0.0
     termination_penalty: float = 10.0
+    horizon: int | None = None
 
     def __post_init__(self) -> None:
         check_choice("observe", self.observe, OBSERVE_MODES)
+        if self.horizon is not None:
+            object.__setattr__(self, "horizon", check_int("horizon", self.horizon, 1))
         if self.method is not None:
             check_choice("method", self.method, tuple(METHODS))
         period = check_number("control_period", self.control_period, 0.0, MAX_CONTROL_PERIOD)

@@ -285,8 +285,8 @@ class HalfCarEnv(AFOEnv):
     at the end of the control period; defaults 1, 0.5, 0.1, 0.1, 0.01 (each in [0, 1e6]).
     The step that terminates the episode also gets −``termination_penalty`` (10, in
     [0, 1e6]) × the control steps the episode had left, so that ending early never pays
-    (left of ``max_episode_steps`` in the vector env; of the default 1000 in a single env,
-    which Gymnasium 1.x's ``gym.make`` does not tell its TimeLimit).  Each term is in
+    (left of ``horizon``: by default ``max_episode_steps`` in the vector env and 1000 in a
+    single env, which Gymnasium 1.x's ``gym.make`` does not tell its TimeLimit).  Each term is in
     ``info["reward_<term>"]`` (``reward_termination`` for the last one), their sum in
     ``info["reward_total"]``.  Reward and ``info`` are always finite: a value that would
     overflow is saturated at ±1e300 and ends the episode (``out_of_envelope``).
@@ -323,7 +323,8 @@ class HalfCarEnv(AFOEnv):
     "T1.1"… "T2.7" or alias), ``k``, ``mu``, ``k_o``, ``eps0``, ``p``, ``c1``, ``c2``,
     ``sigma`` (each at most 1e9), ``adaptation``, ``ranges`` (8 membership universes
     (lo, hi), lo < hi, |lo|, |hi| <= 1e6); reward weights ``w_*``;
-    ``termination_penalty``; envelope ``max_heave``, ``max_pitch``, ``max_travel`` (in
+    ``termination_penalty``, ``horizon`` (the steps an episode's road and penalty are
+    planned for: Rewards); envelope ``max_heave``, ``max_pitch``, ``max_travel`` (in
     (0, 1e3]).  A bad type or value raises ``ValueError`` naming it; an unknown name
     raises ``UnexpectedKeywordError`` (a ``TypeError`` in Python's words and a
     ``ValueError``).

@@ -191,10 +191,10 @@ class MassSpringDamperEnv(AFOEnv):
     ## Rewards
     r = −[w_position (x1 − r)² + w_velocity (x2 − ṙ)² + w_effort a²], defaults 1, 0.1,
     0.01 (each in [0, 1e6]), and on the terminating step −``termination_penalty`` (10, in
-    [0, 1e6]) × the steps left (as for the half-car: of ``max_episode_steps`` in the
-    vector env, of the default 1000 in a single env); terms in ``info["reward_<term>"]``,
-    their sum in ``info["reward_total"]``; always finite (saturated at ±1e300, which ends
-    the episode).  ``reference``: "zero" (regulation), "square" or "sine"
+    [0, 1e6]) × the steps left (as for the half-car: of ``horizon``, by default
+    ``max_episode_steps`` in the vector env and 1000 in a single env); terms in
+    ``info["reward_<term>"]``, their sum in ``info["reward_total"]``; always finite
+    (saturated at ±1e300, which ends the episode).  ``reference``: "zero" (regulation), "square" or "sine"
     (``ref_amplitude`` m, in [0, ``max_position``]; ``ref_period`` s, at least two control
     periods, at most 1e6).
 
@@ -218,8 +218,9 @@ class MassSpringDamperEnv(AFOEnv):
     ``mass_scale``, ``init_state_std``, observer settings (``kappa``, ``k``, ``mu`` — not
     given in the paper, default 1 — ``k_o``, ``eps0``, ``p``, ``c1``, ``c2``, ``sigma``,
     each at most 1e9, ``adaptation``), reward weights ``w_*``, ``termination_penalty``,
-    ``max_position``.  Bad values raise ``ValueError`` naming the argument; an unknown name
-    raises ``UnexpectedKeywordError`` (a ``TypeError`` in Python's words and a
+    ``horizon`` (the steps an episode is planned for: Rewards), ``max_position``.  Bad
+    values raise ``ValueError`` naming the argument; an unknown name raises
+    ``UnexpectedKeywordError`` (a ``TypeError`` in Python's words and a
     ``ValueError``).  ``info`` (the same keys after ``reset``, with the reward terms 0)
     holds numpy values; ``metadata["render_fps"]`` is 1/``control_period`` (100).
     """

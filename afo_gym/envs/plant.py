@@ -186,9 +186,9 @@ class PlantEnv(AFOEnv):
     r = −Σ_i w_state_i x_i² − w_effort Σ a² (weights in [0, 1e6]), terms in
     ``info["reward_state"]``, ``info["reward_effort"]``, the sum in
     ``info["reward_total"]``; the step that terminates the episode is charged
-    ``termination_penalty`` per step it skips, once (stepped on without a reset, the
-    episode stays terminated with no further penalty); finite always (saturated at ±1e300,
-    which ends the episode).
+    ``termination_penalty`` per step it skips (of ``horizon``: as for the half-car), once
+    (stepped on without a reset, the episode stays terminated with no further penalty);
+    finite always (saturated at ±1e300, which ends the episode).
 
     ## Starting State
     x(0) = ``x0`` + N(0, ``init_state_std``²), x̂(0) = ``x_hat0``, θ(0) = 0.
@@ -203,7 +203,8 @@ class PlantEnv(AFOEnv):
     ``init_state_std``, ``state_high``, ``max_state`` (in (0, 1e6]), ``w_state``,
     ``w_effort``, and the common ones (ranges in :class:`~afo_gym.envs.batch.EnvSettings`):
     ``observe``, ``dt``, ``method``, ``max_force`` (1), ``noise_std``,
-    ``termination_penalty``, the observer's ``kappa``, ``k``, ``mu``, ``k_o``, ``eps0``,
+    ``termination_penalty``, ``horizon`` (default: ``episode_time`` / ``control_period``),
+    the observer's ``kappa``, ``k``, ``mu``, ``k_o``, ``eps0``,
     ``p``, ``c1``, ``c2``, ``sigma``, ``adaptation``.  An unknown name raises
     ``UnexpectedKeywordError`` (a ``TypeError`` and a ``ValueError``); ``reset``'s ``info``
     has a step's keys (the reward terms 0); ``metadata["render_fps"]`` is

@@ -8,7 +8,8 @@ single env seeded with ``seed + i`` (same actions → bit-identical trajectories
 
 Autoreset follows Gymnasium (``autoreset_mode``, an attribute and ``metadata`` entry):
 ``NEXT_STEP`` by default (the step after an episode ends resets that element, ignores its
-action and returns reward 0), ``SAME_STEP`` (the final observation and info go into
+action and returns reward 0, and that element's observation and ``info`` are those of its
+reset), ``SAME_STEP`` (the final observation and info go into
 ``info["final_obs"]``/``info["final_info"]`` and the returned ones are the new episode's;
 the SB3 adapter and torchrl's ``GymWrapper`` use it) or ``DISABLED`` (no autoreset: the
 caller resets finished elements with ``reset(options={"reset_mask": mask})``, torchrl's
@@ -18,7 +19,8 @@ The rest of Gymnasium's vector API: ``render()`` gives a tuple of one frame per 
 (``render_mode="rgb_array"``) or shows the first four side by side (``"human"``);
 ``call(name, ...)``, ``get_attr(name)`` and ``set_attr(name, values)`` work as for a
 ``SyncVectorEnv`` on the attributes of this env, which its elements share (``"render"`` and
-``"np_random"`` give one value per element); ``set_attr`` takes one value or the same value
+``"np_random"`` give one value per element, ``"observation_space"`` and ``"action_space"``
+an element's space); ``set_attr`` takes one value or the same value
 for every element.  ``metadata["render_fps"]`` is 1/``control_period``.
 
 What cannot be changed from here: ``gym.make_vec(id, ..., vector_kwargs={...})`` raises in
@@ -97,7 +99,8 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
         self.num_envs = num_envs
         self.task = env_cls.task_cls(self.settings)
         self.max_episode_steps = max_episode_steps
-        self._batch = EpisodeBatch(self.task, self.num_envs, max_episode_steps)
+        self._batch = EpisodeBatch(self.task, self.num_envs,
+                                   self.settings.horizon or max_episode_steps)
         high = self.task.obs_high.astype(np.float32)
         self.single_observation_space = spaces.Box(-high, high, dtype=np.float32)
         n_u = self.task.plant.n_inputs
@@ -111,6 +114,11 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
     @property
     def simulator(self):
         return self._batch.sim
+
+    @property
+    def info_names(self) -> list[str]:
+        """The keys of a step's ``info`` (besides the masks and the autoreset's entries)."""
+        return self._batch.info_names
 
     # -- reset and step ---------------------------------------------------------------------
 
@@ -160,6 +168,8 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
         valid = np.ones(self.num_envs, bool) if mask is None else mask
         info = batch.info(table)
         info.update(dict.fromkeys(self._mask_keys, valid))
+        if self.render_mode == "human":
+            self.render()
         return obs, info
 
     def step(self, actions: np.ndarray):
@@ -174,6 +184,10 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
         if starting.any():  # NEXT_STEP: these elements reset now instead of stepping
             batch.reset(starting)
         obs, reward, terminated, table = batch.step(actions, active=~starting)
+        if starting.any():  # their obs and info are the reset's, as a single env's reset()
+            obs_new, fresh = batch.evaluate()
+            obs[starting] = obs_new[starting]
+            table[starting] = fresh[starting]
         info = batch.info(table)
         truncated = np.zeros(self.num_envs, bool)
         if self.max_episode_steps is not None:
@@ -182,11 +196,10 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
         terminated &= ~starting
         truncated &= ~starting
         done = terminated | truncated
-        valid = ~starting
-        info.update(dict.fromkeys(self._mask_keys, valid))
+        info.update(dict.fromkeys(self._mask_keys, np.ones(self.num_envs, bool)))
         self._needs_reset = np.zeros(self.num_envs, bool)
         if mode == AutoresetMode.SAME_STEP and done.any():
-            final = {k: v for k, v in info.items() if not k.startswith("_")}
+            final = batch.info(table.copy())  # (info's arrays are views of the table)
             info["final_obs"] = np.where(done[:, None], obs, 0.0).astype(np.float32)
             info["_final_obs"] = done
             info["final_info"] = {**final, **dict.fromkeys(self._mask_keys, done)}
@@ -234,6 +247,8 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
             return (None,) * n
         if name == "np_random":
             return tuple(self._batch.rngs)
+        if name in ("observation_space", "action_space"):  # an element's, as a single env's
+            return (getattr(self, f"single_{name}"),) * n
         if not isinstance(name, str) or not hasattr(self, name):
             raise AttributeError(f"{type(self).__name__} has no attribute {name!r}")
         value = getattr(self, name)
