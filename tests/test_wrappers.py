@@ -16,6 +16,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import afo_gym.wrappers  # noqa: F401  (registers the tasks)
+from afo_gym.envs.batch import MAX_BATCH_BYTES, MAX_SUBSTEPS
 from afo_gym.wrappers import (
     AdaptiveFuzzyObserver,
     AdaptiveFuzzyObserverVector,
@@ -183,10 +184,51 @@ def test_an_unknown_keyword_is_a_type_error_and_a_value_error():
     (dict(observation="x"), "observation"), (dict(unwrap="yes"), "unwrap"),
     (dict(sigma=-1.0), "sigma"), (dict(control_period=0.0), "control_period"),
     (dict(eta_index=[7]), "eta_index"), (dict(theta0=np.ones(2)), "theta0"),
+    (dict(eta_index=[0, 0]), "eta_index"), (dict(orders=0), "orders"),
+    (dict(universes=5), "universes"), (dict(universes="abc"), "universes"),
+    (dict(universes=[5, None, None]), "universes"),
+    (dict(universes=[(0, 1, 2), None, None]), "universes"),
+    (dict(universes=[(0, np.nan), None, None]), "universes"),
+    (dict(memberships=(3, 0, 3)), "memberships"), (dict(memberships=10 ** 4), "memberships"),
+    (dict(k=1e9), "k"), (dict(dt=1e-5), "dt"),
 ])
 def test_bad_settings_raise_naming_them(kwargs, name):
     with pytest.raises(ValueError, match=rf"\b{name}\b"):
         AdaptiveFuzzyObserver(Cart(), **{"measure": [0], "state": [0, 1], **kwargs})
+
+
+def test_a_duplicated_fuzzy_input_is_refused():
+    """η̂ = [x̂1, x̂1] would put the rules on a diagonal of the grid, the others never fire."""
+    with pytest.raises(ValueError, match="eta_index must not repeat"):
+        AdaptiveFuzzyObserver(Cart(), measure=[0], state=[0, 1], eta_index=[0, 0])
+    env = AdaptiveFuzzyObserver(Cart(), measure=[0], state=[0, 1], eta_index=[2, 0])
+    assert env.observer.eta_index == (2, 0)  # any order, each input once
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(k=1e9), r"lower k"),  # the reviewer's: 10^9 steps per period of 1 s
+    (dict(k=1.1, kappa="T1.4", mu=1e9, k_o=1e9), r"lower k"),  # 10^18 steps, 7.6 EiB of noise
+    (dict(k=1.1, dt=1e-4), r"larger dt"),
+])
+def test_integration_steps_per_period_are_capped_as_in_the_envs(kwargs, name):
+    mountain_car = gym.make("MountainCarContinuous-v0")
+    with pytest.raises(ValueError, match=rf"MAX_SUBSTEPS = {MAX_SUBSTEPS}; use .*{name}"):
+        AdaptiveFuzzyObserver(mountain_car, measure=[0], state=[0, 1], control_period=1.0,
+                              **kwargs)
+    at_the_cap = AdaptiveFuzzyObserver(Cart(), measure=[0], state=[0, 1],
+                                       dt=0.02 / MAX_SUBSTEPS)
+    assert at_the_cap.get_wrapper_attr("front").bank.substeps == MAX_SUBSTEPS
+
+
+def test_the_fuzzy_grid_is_capped_by_the_envs_memory_limit():
+    with pytest.raises(ValueError, match=r"memberships: .*MAX_BATCH_BYTES.*fewer memberships"):
+        AdaptiveFuzzyObserver(Cart(), measure=[0], state=[0, 1], memberships=10 ** 4)
+    # 8.0e7 rules: 2.4 GiB of θ for one observer, twice that (over the limit) for two.
+    sizes = (400, 400, 500)
+    assert 2 * 8 * 4 * (400 * 400 * 500 + 8) > MAX_BATCH_BYTES
+    venv = SyncVectorEnv([Cart] * 2)
+    with pytest.raises(ValueError, match=r"memberships: 2 observer.*fewer envs"):
+        AdaptiveFuzzyObserverVector(venv, measure=[0], state=[0, 1], memberships=sizes)
 
 
 def test_what_the_wrapper_cannot_default_is_asked_for():
@@ -200,6 +242,79 @@ def test_what_the_wrapper_cannot_default_is_asked_for():
         AdaptiveFuzzyObserver(unbounded, measure=[Angle(0, 1)], state=[Angle(0, 1), 2])
     with pytest.raises(ValueError, match="action space must be a 1-D Box"):
         AdaptiveFuzzyObserver(gym.make("CartPole-v1"), measure=[0], control_period=0.02)
+
+
+# What the native envs refuse (AFOEnv.step: real numbers, the exact shape, finite).
+BAD_ACTIONS = [0.5, np.float32(0.5), np.zeros((1, 1)), np.zeros(2), "0.5", True, None,
+               np.array([1 + 1j]), np.array([True]), np.array(["0.5"]), [0.5, "a"],
+               np.array([0.5], dtype=object), [[0.5], [0.1, 0.2]], {"a": 1},
+               np.array([np.inf]), [np.nan]]
+
+
+@pytest.mark.parametrize("action", BAD_ACTIONS, ids=repr)
+def test_an_action_the_native_envs_refuse_is_refused_before_the_wrapped_env(action):
+    env = AdaptiveFuzzyObserver(Cart(), measure=[0], state=[0, 1])
+    env.reset(seed=0)
+    env.step(np.zeros(1, np.float32))
+    native = gym.make("AFO-MassSpringDamper-v0").unwrapped  # the same action space
+    native.reset(seed=0)
+    assert native.action_space.shape == env.action_space.shape
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no ComplexWarning on the way
+        with pytest.raises(ValueError, match=r"^action must"):
+            env.step(action)
+        with pytest.raises(ValueError):
+            native.step(action)
+    assert env.unwrapped.k == 1  # the wrapped env never saw it
+    for good in ([0.5], np.array([1], np.int64), np.float64([0.5])):  # real, shape (1,)
+        env.step(good)
+    assert env.unwrapped.k == 4
+
+
+def test_the_vector_wrapper_checks_actions_like_the_native_vector_env():
+    venv = AdaptiveFuzzyObserverVector(SyncVectorEnv([Cart] * 2), measure=[0], state=[0, 1])
+    with pytest.raises(RuntimeError, match="reset"):
+        venv.step(np.zeros((2, 1)))
+    venv.reset(seed=0)
+    for bad in (np.zeros(2), np.zeros((1, 1)), np.zeros((2, 1, 1)), 0.5,
+                np.zeros((2, 1), bool), np.zeros((2, 1), complex), [["0.5"], ["0.1"]],
+                np.array([[0.0], [np.nan]])):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            with pytest.raises(ValueError, match=r"^actions must"):
+                venv.step(bad)
+    assert [e.k for e in venv.unwrapped.envs] == [0, 0]
+    venv.step([[0.5], [-0.5]])
+    assert [e.k for e in venv.unwrapped.envs] == [1, 1]
+
+
+def test_finite_difference_asks_for_a_box_like_the_observer():
+    for make in (AdaptiveFuzzyObserver, FiniteDifference):
+        with pytest.raises(ValueError, match="observation space must be a 1-D Box"):
+            make(gym.make("FrozenLake-v1"), measure=[0], state=[0, 1])
+    with pytest.raises(ValueError, match="orders"):
+        FiniteDifference(Cart(), [0, 1], [0, 1], orders=(0, 2))
+
+
+@pytest.mark.parametrize("mode", ["SAME_STEP", "SameStep", "same_step",
+                                  AutoresetMode.SAME_STEP])
+def test_the_tasks_take_the_autoreset_mode_as_the_native_vector_env_does(mode):
+    venv = gym.make_vec("AFO-Pendulum-v0", 2, autoreset_mode=mode)
+    assert isinstance(venv, AdaptiveFuzzyObserverVector) and venv._mode is AutoresetMode.SAME_STEP
+    assert venv.env.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
+    plain = SyncVectorEnv([Cart] * 2)
+    plain.metadata = {**plain.metadata, "autoreset_mode": mode}  # a vector env's own string
+    wrapped = AdaptiveFuzzyObserverVector(plain, measure=[0], state=[0, 1])
+    assert wrapped._mode is AutoresetMode.SAME_STEP
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(autoreset_mode="sometimes"), "autoreset_mode"), (dict(num_envs=0), "num_envs"),
+    (dict(max_episode_steps=0), "max_episode_steps"),
+])
+def test_bad_vector_task_settings_raise_naming_them(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        gym.make_vec("AFO-Pendulum-v0", **{"num_envs": 2, **kwargs})
 
 
 def test_bad_actions_and_observations_raise():

@@ -172,6 +172,13 @@ def resolve_step(settings: Any, observer: ObserverConfig, default_dt: float
     return method, period / substeps, substeps
 
 
+def observer_bytes(n_subsystems: int, n_rules: int, n_active: int) -> int:
+    """Bytes of one element's observer state: θ on every rule and on the active ones, for
+    each subsystem's lane (part of :data:`MAX_BATCH_BYTES`)."""
+    lanes = -(-n_subsystems // 4) * 4
+    return 8 * lanes * (n_rules + n_active)
+
+
 def check_batch_size(task: Task, n: int, horizon: int) -> None:
     """Raise ``ValueError`` (why, and what to change) if ``n`` episodes of ``horizon`` control
     steps of ``task`` need more than :data:`MAX_TABLE_POINTS` rows of exogenous input per
@@ -185,14 +192,35 @@ def check_batch_size(task: Task, n: int, horizon: int) -> None:
             f"MAX_TABLE_POINTS = {MAX_TABLE_POINTS}; use a longer control_period or dt (fewer "
             f"steps), a lower k, or a shorter episode (max_episode_steps)")
     obs = task.observer
-    lanes = -(-obs.n_subsystems // 4) * 4
-    per = 8 * (points * nw + lanes * (obs.grid.n_rules + obs.grid.n_active))
+    per = 8 * points * nw + observer_bytes(obs.n_subsystems, obs.grid.n_rules,
+                                           obs.grid.n_active)
     if n * per > MAX_BATCH_BYTES:
         raise ValueError(
             f"{n} elements need {n * per / 2 ** 30:.3g} GiB ({per / 2 ** 20:.3g} MiB each: "
             f"{points} rows of exogenous input, θ on {obs.grid.n_rules} rules), more than "
             f"MAX_BATCH_BYTES = {MAX_BATCH_BYTES / 2 ** 30:g} GiB; use fewer elements "
             f"(num_envs), fewer steps per episode or fewer rules")
+
+
+def check_actions(name: str, action: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``action`` of ``shape`` ((n, m), or (m,) for one) as a C float64 batch (n, m) (one
+    row for (m,)), or ValueError naming ``name``: not an array of real numbers (complex,
+    str, bool, object: :data:`REAL_KINDS`), another shape (a scalar for (1,), a batch of
+    one for (m,)) or a non-finite value."""
+    try:
+        a = np.asarray(action)
+    except (TypeError, ValueError):  # a ragged list
+        raise ValueError(f"{name} must be an array of real numbers, got {action!r}") from None
+    if a.dtype.kind not in REAL_KINDS:
+        raise ValueError(f"{name} must be real numbers, got dtype {a.dtype}")
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    a = a.astype(np.float64, order="C", copy=False)
+    if a.ndim == 1:
+        a = a.reshape(1, -1)
+    if not all_finite(a):
+        raise ValueError(f"{name} must be finite, got {a}")
+    return a
 
 
 #: The range of a plant-mismatch factor (a mass scale).
@@ -451,17 +479,9 @@ class EpisodeBatch:
                 self._bundle = None  # an array was replaced (a longer road grew the table)
 
     def check_action(self, action: Any) -> np.ndarray:
-        """``action`` as a C float64 array of shape (n, m), or ValueError: a wrong shape, a
-        non-real dtype (complex, str, bool, object) or a non-finite value."""
-        a = np.asarray(action)
-        if a.dtype.kind not in REAL_KINDS:
-            raise ValueError(f"actions must be real numbers, got dtype {a.dtype}")
-        if a.shape != self._action_shape:
-            raise ValueError(f"actions must have shape {self._action_shape}, got {a.shape}")
-        a = np.ascontiguousarray(a, dtype=np.float64)
-        if not np.isfinite(a).all():
-            raise ValueError(f"action must be finite, got {a}")
-        return a
+        """``action`` as a C float64 array of shape (n, m), or ValueError
+        (:func:`check_actions`)."""
+        return check_actions("actions", action, self._action_shape)
 
     def step(self, action: np.ndarray, active: np.ndarray | None = None
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -10,7 +10,7 @@ core integrate the observer (eq. 10) and its PI law (eq. 40) over ``substeps`` s
 
 Per-call cost is dominated by handing arrays to compiled code, so the simulator's argument
 tuples travel in one :class:`~afo_gym.bundle.Bundle` (a numba StructRef) built once per
-reset, not as ~25 arrays per step.  Nothing here imports Gymnasium.
+reset, not as ~25 arrays per step.  Nothing here uses Gymnasium.
 
 Item tables (int64 rows ``(kind, i0, i1)``): a measurement or true-state entry is ``obs[i0]``
 (``ITEM_INDEX``), the angle ``atan2(obs[i1], obs[i0])`` (``ITEM_ANGLE``) or the user's
@@ -20,6 +20,8 @@ or the wrapped ``obs[i0]`` passed through (``VIEW_*``).
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numba
 import numpy as np
 from numba import njit
@@ -27,6 +29,7 @@ from numba import njit
 from afo_gym._checks import check_number
 from afo_gym.bundle import Bundle, bundle
 from afo_gym.control import Controller
+from afo_gym.envs.batch import resolve_step
 from afo_gym.integrators import METHODS
 from afo_gym.observer import ObserverConfig
 from afo_gym.sim import Simulator, Status, _advance_parallel, _advance_range
@@ -49,18 +52,19 @@ def control_steps(observer: ObserverConfig, method: str, period: float,
                   dt: float | None = None) -> tuple[float, int]:
     """(dt, substeps) filling one control ``period``: ``dt=None`` takes the period, refined to
     the observer's :meth:`~afo_gym.observer.ObserverConfig.stable_step` for ``method``; a
-    given ``dt`` must divide the period."""
+    given ``dt`` must divide the period.  At most :data:`~afo_gym.envs.batch.MAX_SUBSTEPS`
+    steps, as in the envs (:func:`~afo_gym.envs.batch.resolve_step`; beyond, a ValueError
+    says what to change)."""
     period = check_number("control_period", period, 0.0)
     if method not in METHODS:
         raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
-    if dt is None:
-        dt = min(period, observer.stable_step(method))
-    else:
+    if dt is not None:
         dt = check_number("dt", dt, 0.0, period)
         if abs(period / dt - round(period / dt)) > 1e-9:
             raise ValueError(f"control_period ({period}) must be a whole number of dt ({dt})")
-    substeps = max(1, int(np.ceil(period / dt - 1e-9)))
-    return period / substeps, substeps
+    timing = SimpleNamespace(control_period=period, dt=dt, method=method)
+    _, step, substeps = resolve_step(timing, observer, period)
+    return step, substeps
 
 
 # ---------------------------------------------------------------------------------------------

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
+from math import prod
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
 from afo_gym._checks import UnexpectedKeywordError, check_keywords, check_number
+from afo_gym.envs.batch import MAX_BATCH_BYTES, observer_bytes
 from afo_gym.fuzzy import FuzzyGrid, TriangularPartition
 from afo_gym.integrators import METHODS
 from afo_gym.observer import DesignSettings, ObserverConfig, chain_starts
@@ -33,8 +35,6 @@ __all__ = ["Angle", "Front", "ObserverSettings", "UnexpectedKeywordError",
 
 #: The agent's view of x̂ by name (or a function): x̂ itself, or x̂ in the wrapped layout.
 OBSERVATIONS = ("estimate", "wrapped")
-
-
 
 
 @dataclass(frozen=True)
@@ -78,9 +78,12 @@ def _entries(name: str, value: Any, d: int | None = None) -> tuple[Entry, ...]:
 
 
 def _indices(name: str, value: Any, bound: int) -> tuple[int, ...]:
+    """Distinct indices below ``bound``."""
     out = _entries(name, value, bound)
     if any(isinstance(e, Angle) for e in out):
         raise ValueError(f"{name} must hold indices only, got {value!r}")
+    if len(set(out)) != len(out):
+        raise ValueError(f"{name} must not repeat an index, got {value!r}")
     return out
 
 
@@ -94,6 +97,28 @@ def _per_item(name: str, value: Any, size: int, kind: type) -> tuple:
         if is_bool != (kind is bool) or not isinstance(v, (int, np.integer, np.bool_)):
             raise ValueError(f"{name} must hold {kind.__name__}s, got {value!r}")
     return tuple(kind(v) for v in items)
+
+
+def _orders(value: Any, p: int) -> tuple[int, ...]:
+    """The chain orders (one int, or ``p``), each >= 1."""
+    orders = _per_item("orders", value, p, int)
+    if min(orders) < 1:
+        raise ValueError(f"orders must be integers >= 1, got {value!r}")
+    return orders
+
+
+def _is_sequence(value: Any) -> bool:
+    """Whether ``value`` is a list, a tuple or an array of at least one dimension."""
+    return isinstance(value, (tuple, list)) or (isinstance(value, np.ndarray) and value.ndim > 0)
+
+
+def _universe(name: str, value: Any) -> tuple[float, float] | None:
+    """A fuzzy input's universe: None, or (lo, hi) finite (lo < hi: checked by the partition)."""
+    if value is None:
+        return None
+    if not _is_sequence(value) or len(value) != 2:
+        raise ValueError(f"universes: {name} needs a (lo, hi) pair or None, got {value!r}")
+    return check_number("universes", value[0]), check_number("universes", value[1])
 
 
 @dataclass(frozen=True)
@@ -152,6 +177,7 @@ def settings_from_kwargs(owner: str, kwargs: dict[str, Any]) -> ObserverSettings
 
 
 def _box(name: str, space: Any) -> spaces.Box:
+    """``space`` if it is a 1-D Box; else ValueError (``name``: "observation", "action")."""
     if not (isinstance(space, spaces.Box) and len(space.shape) == 1):
         raise ValueError(f"the wrapped env's {name} space must be a 1-D Box (a continuous "
                          f"{name}), got {space!r}")
@@ -211,9 +237,7 @@ class Front:
         else:
             measured = _entries("measure", s.measure, d)
             p = len(measured)
-        orders = _per_item("orders", s.orders, p, int)
-        if min(orders) < 1:
-            raise ValueError(f"orders must be integers >= 1, got {s.orders!r}")
+        orders = _orders(s.orders, p)
         wrap = np.array(_per_item("unwrap", s.unwrap, p, bool)) | \
             np.array([isinstance(e, Angle) for e in measured])
         nx = sum(orders)
@@ -239,23 +263,31 @@ class Front:
         defaults = [_range_of(e, obs_space) for e in held]
         defaults += [(float(lo), float(hi)) for lo, hi in zip(act_space.low, act_space.high,
                                                               strict=True)]
-        given = (None,) * len(eta) if s.universes is None else tuple(s.universes)
-        if len(given) != len(eta):
+        given = (None,) * len(eta) if s.universes is None else s.universes
+        if not _is_sequence(given) or len(given) != len(eta):
             raise ValueError(f"universes must give {len(eta)} (lo, hi) pairs or None, one per "
-                             f"fuzzy input {[names[e] for e in eta]}, got {len(given)}")
+                             f"fuzzy input {[names[e] for e in eta]}, got {s.universes!r}")
         sizes = _per_item("memberships", s.memberships, len(eta), int)
+        if min(sizes) < 2:
+            raise ValueError(f"memberships must be integers >= 2, got {s.memberships!r}")
+        per = observer_bytes(len(orders), prod(sizes), 2 ** len(sizes))
+        if n * per > MAX_BATCH_BYTES:  # θ on every rule, checked before it is allocated
+            raise ValueError(
+                f"memberships: {n} observer(s) need {n * per / 2 ** 30:.3g} GiB ("
+                f"{per / 2 ** 20:.3g} MiB each: θ on {prod(sizes):.3g} rules), more than "
+                f"MAX_BATCH_BYTES = {MAX_BATCH_BYTES / 2 ** 30:g} GiB; use fewer memberships "
+                f"or fuzzy inputs (eta_index){', or fewer envs' if n > 1 else ''}")
         parts = []
         for e, u, size in zip(eta, given, sizes, strict=True):
-            u = defaults[e] if u is None else u
+            u = defaults[e] if u is None else _universe(names[e], u)
             if u is None:
                 raise ValueError(f"universes: no finite default for the fuzzy input "
                                  f"{names[e]} (unbounded in the wrapped space, or not an "
                                  f"entry of it); give universes=")
             try:
-                lo, hi = (check_number("universes", v) for v in u)
-                parts.append(TriangularPartition.uniform(lo, hi, size))
-            except (TypeError, ValueError) as err:
-                raise ValueError(f"universes/memberships of {names[e]}: {err}") from None
+                parts.append(TriangularPartition.uniform(*u, size))
+            except ValueError as err:
+                raise ValueError(f"universes of {names[e]}: {err}") from None
         self.config = ObserverConfig(orders, FuzzyGrid(tuple(parts)), eta, **s.observer_kwargs())
         period = s.control_period if s.control_period is not None else default_period
         if period is None:

@@ -23,7 +23,7 @@ import numpy as np
 from afo_gym._checks import check_number
 from afo_gym.observer import chain_starts
 from afo_gym.wrappers.core import _continued, _item
-from afo_gym.wrappers.design import Angle, _entries, _per_item, _table
+from afo_gym.wrappers.design import Angle, _box, _entries, _orders, _table
 
 __all__ = ["FiniteDifference"]
 
@@ -31,16 +31,17 @@ __all__ = ["FiniteDifference"]
 class FiniteDifference(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Backward differences of the measurements in place of the derivatives (module
     docstring); ``state`` lists where every state of the chains sits in the observation
-    (the derivatives as indices)."""
+    (the derivatives as indices).  The observation space must be a 1-D Box (any action
+    space: actions pass through unchanged); bad settings raise ValueError naming them."""
 
     def __init__(self, env: gym.Env, measure: Any, state: Any, orders: Any = 2,
                  control_period: float | None = None) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, measure=measure, state=state,
                                                  orders=orders, control_period=control_period)
         gym.Wrapper.__init__(self, env)
-        d = env.observation_space.shape[0]
+        d = _box("observation", env.observation_space).shape[0]
         measured = _entries("measure", measure, d)
-        self._orders = _per_item("orders", orders, len(measured), int)
+        self._orders = _orders(orders, len(measured))
         entries = _entries("state", state, d)
         if len(entries) != sum(self._orders):
             raise ValueError(f"state must give {sum(self._orders)} entries, got {len(entries)}")

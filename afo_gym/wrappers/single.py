@@ -5,9 +5,8 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
-from afo_gym._checks import all_finite
+from afo_gym.envs.batch import check_actions
 from afo_gym.wrappers.design import Front, settings_from_kwargs
 
 __all__ = ["AdaptiveFuzzyObserver"]
@@ -43,11 +42,12 @@ class AdaptiveFuzzyObserver(gym.Wrapper, gym.utils.RecordConstructorArgs):
             batched function ``x_hat (n, n_states) -> (n, d')``.
         observation_space: the function's Box (default: the wrapped env's); values are
             clipped to it.
-        eta_index: the fuzzy inputs η̂, indices into [x̂, u] (default: all, eq. 12).
+        eta_index: the fuzzy inputs η̂, distinct indices into [x̂, u] (default: all,
+            eq. 12).
         universes: (lo, hi) of each fuzzy input, or None for the default: the bounds of the
             wrapped observation (measured or ``state`` indices) or action space there.
-        memberships: triangles per fuzzy input, uniform on its universe (one int or one per
-            input; default 3): 2^p active rules of the Π m_j.
+        memberships: triangles per fuzzy input (>= 2), uniform on its universe (one int or
+            one per input; default 3): 2^p active rules of the Π m_j.
         control_period: time between two env steps (default: ``env.unwrapped.dt``).
         dt, method: the integration step (default: the period refined to
             :meth:`~afo_gym.observer.ObserverConfig.stable_step` for ``method``) and the
@@ -62,7 +62,13 @@ class AdaptiveFuzzyObserver(gym.Wrapper, gym.utils.RecordConstructorArgs):
     frozen at its last finite estimate and flagged until the next reset; the episode goes
     on (the wrapped task decides when it ends).  Bad settings raise ValueError naming them;
     an unknown keyword raises :class:`~afo_gym.wrappers.UnexpectedKeywordError` (a
-    TypeError and a ValueError).
+    TypeError and a ValueError).  Sizes are bounded as in the envs: at most
+    :data:`~afo_gym.envs.batch.MAX_SUBSTEPS` integration steps per control period and
+    :data:`~afo_gym.envs.batch.MAX_BATCH_BYTES` for θ (beyond: a ValueError saying what to
+    change); ``eta_index`` must not repeat an input.  An action is checked as the native
+    envs check it, before it reaches ``env``: real numbers (no bool, complex, str), the
+    action space's shape exactly (no scalar for shape (1,), no batch of one), finite; else
+    ValueError, and nothing changes.
     """
 
     def __init__(self, env: gym.Env, measure: Any, **settings: Any) -> None:
@@ -73,7 +79,7 @@ class AdaptiveFuzzyObserver(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.front = Front(self.settings, env.observation_space, env.action_space, 1,
                            getattr(env.unwrapped, "dt", None))
         self.observation_space = self.front.observation_space
-        self._action_shape = (1,) + env.action_space.shape
+        self._action_shape = env.action_space.shape
         self._started = False
 
     @property
@@ -91,10 +97,7 @@ class AdaptiveFuzzyObserver(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action: Any):
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        a = np.array(action, dtype=np.float64, ndmin=2)
-        if a.shape != self._action_shape or not all_finite(a):
-            raise ValueError(f"action must be finite with shape {self._action_shape[1:]}, got "
-                             f"{action!r}")
+        a = check_actions("action", action, self._action_shape)  # (1, m)
         obs, reward, terminated, truncated, info = self.env.step(action)
         agent, table = self.front.step(self.front.observations(obs), a)
         info.update(self.front.info(table, 0))

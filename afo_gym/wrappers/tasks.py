@@ -26,6 +26,8 @@ from gymnasium.envs.registration import registry
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from gymnasium.wrappers import RescaleAction
 
+from afo_gym._checks import check_int
+from afo_gym.envs.vector import autoreset_mode_of
 from afo_gym.wrappers.design import Angle
 from afo_gym.wrappers.single import AdaptiveFuzzyObserver
 from afo_gym.wrappers.vector import AdaptiveFuzzyObserverVector
@@ -165,12 +167,16 @@ def vector(env_id: str, num_envs: int, max_episode_steps: int | None = None,
            autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
            **settings: Any) -> AdaptiveFuzzyObserverVector:
     """``num_envs`` stock envs of the task ``env_id`` in a ``SyncVectorEnv`` (each with the
-    time limit), seen through one batched observer."""
-    steps = max_episode_steps or dict((t, s) for t, _, s in TASKS)[env_id]
+    time limit), seen through one batched observer; ``autoreset_mode`` as the native vector
+    env takes it (an :class:`AutoresetMode`, its value or its name: ``"SAME_STEP"``)."""
+    num_envs = check_int("num_envs", num_envs, 1)
+    mode = autoreset_mode_of(autoreset_mode)
+    steps = dict((t, s) for t, _, s in TASKS)[env_id] if max_episode_steps is None else \
+        check_int("max_episode_steps", max_episode_steps, 1)
 
     def one() -> gym.Env:
         return gym.wrappers.TimeLimit(stock_env(env_id, render_mode, env_kwargs), steps)
-    venv = SyncVectorEnv([one] * num_envs, autoreset_mode=AutoresetMode(autoreset_mode))
+    venv = SyncVectorEnv([one] * num_envs, autoreset_mode=mode)
     return AdaptiveFuzzyObserverVector(venv, **{**DESIGNS[env_id], **settings})
 
 

@@ -8,7 +8,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
-from afo_gym._checks import all_finite
+from afo_gym.envs.batch import check_actions
+from afo_gym.envs.vector import autoreset_mode_of
 from afo_gym.wrappers.design import Front, settings_from_kwargs
 
 __all__ = ["AdaptiveFuzzyObserverVector"]
@@ -33,7 +34,11 @@ class AdaptiveFuzzyObserverVector(VectorWrapper):
     ending step is integrated with ``info["final_obs"]`` (replaced by the estimate's view,
     ``info["final_info"]`` gets the observer's entries), then the observer restarts at the
     returned observation; ``DISABLED`` — restarts come with ``reset(options={"reset_mask":
-    ...})``.  ``info`` entries are arrays with the usual ``_name`` masks.
+    ...})``; the mode is read from ``env.metadata["autoreset_mode"]`` (an
+    :class:`AutoresetMode`, its value or its name).  ``info`` entries are arrays with the
+    usual ``_name`` masks.  ``actions`` are checked like the native vector env's: real
+    numbers of shape (num_envs, m) exactly, finite; else ValueError before the wrapped env
+    steps.
     """
 
     def __init__(self, env: VectorEnv, measure: Any, **settings: Any) -> None:
@@ -44,9 +49,11 @@ class AdaptiveFuzzyObserverVector(VectorWrapper):
                            env.single_action_space, env.num_envs, _period_of(env))
         self.single_observation_space = self.front.observation_space
         self.observation_space = batch_space(self.single_observation_space, env.num_envs)
-        self._mode = AutoresetMode(env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP))
+        self._mode = autoreset_mode_of(env.metadata.get("autoreset_mode",
+                                                        AutoresetMode.NEXT_STEP))
         self._action_shape = (env.num_envs,) + env.single_action_space.shape
         self._ending = np.zeros(env.num_envs, bool)  # NEXT_STEP: these reset at the next step
+        self._started = False
 
     @property
     def observer(self):
@@ -68,13 +75,13 @@ class AdaptiveFuzzyObserverVector(VectorWrapper):
                                    dict(options))  # a vector env may pop its reset_mask
         agent, table = self.front.reset(self.front.observations(obs), mask)
         self._ending &= False if mask is None else ~np.asarray(mask, bool)
+        self._started = True
         return agent, self._info(info, table)
 
     def step(self, actions: Any) -> tuple[np.ndarray, Any, Any, Any, dict]:
-        a = np.array(actions, dtype=np.float64, ndmin=2)
-        if a.shape != self._action_shape or not all_finite(a):
-            raise ValueError(f"actions must be finite with shape {self._action_shape}, got "
-                             f"{actions!r}")
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        a = check_actions("actions", actions, self._action_shape)
         obs, reward, terminated, truncated, info = self.env.step(actions)
         batch = self.front.observations(obs)
         done = np.asarray(terminated, bool) | np.asarray(truncated, bool)
