@@ -194,9 +194,9 @@ class MassSpringDamperEnv(AFOEnv):
     [0, 1e6]) × the steps left (as for the half-car: of ``horizon``, by default
     ``max_episode_steps`` in the vector env and 1000 in a single env); terms in
     ``info["reward_<term>"]``, their sum in ``info["reward_total"]``; always finite
-    (saturated at ±1e300, which ends the episode).  ``reference``: "zero" (regulation), "square" or "sine"
-    (``ref_amplitude`` m, in [0, ``max_position``]; ``ref_period`` s, at least two control
-    periods, at most 1e6).
+    (saturated at ±1e300, which ends the episode).  ``reference``: "zero" (regulation),
+    "square" or "sine" (``ref_amplitude`` m, in [0, ``max_position``]; ``ref_period`` s, at
+    least two control periods, at most 1e6).
 
     ## Starting State
     x̂(0) = [1, 4] and θ(0) = 0 (the paper's); x(0) = [0.5, 0] + U(−0.25, 0.25)² drawn
