@@ -8,6 +8,7 @@ keyword arguments (torchrl's ``GymEnv`` tries ``frameskip``) recognise it.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Iterable
 from typing import Any
 
@@ -32,10 +33,16 @@ def check_keywords(owner: str, kwargs: Iterable[str], valid: Iterable[str]) -> N
                                      f"{bad[0]!r}{more}; valid: {sorted(valid)}")
 
 
+def _is_number(value: Any) -> bool:
+    """Whether ``value`` is a real number (Python or numpy), not a bool."""
+    return not isinstance(value, (bool, np.bool_)) and isinstance(
+        value, (int, float, np.integer, np.floating))
+
+
 def check_number(name: str, value: Any, lo: float | None = None, hi: float | None = None,
                  strict: bool = True) -> float:
     """``value`` as a finite float in (lo, hi] (``strict``) or [lo, hi]; else ValueError."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+    if not _is_number(value):
         raise ValueError(f"{name} must be a number, got {value!r}")
     v = float(value)
     if not np.isfinite(v):
@@ -56,6 +63,20 @@ def check_int(name: str, value: Any, lo: int | None = None) -> int:
     return int(value)
 
 
+def check_int_tuple(name: str, value: Any, lo: int) -> tuple[int, ...]:
+    """``value`` as a non-empty tuple of integers >= ``lo`` (integral floats accepted); else
+    ValueError."""
+    try:
+        items = () if isinstance(value, (str, bytes)) else tuple(value)
+    except TypeError:
+        items = ()
+    if not items or not all(_is_number(v) and float(v).is_integer() and v >= lo
+                            for v in items):
+        raise ValueError(f"{name} must be a non-empty sequence of integers >= {lo}, "
+                         f"got {value!r}")
+    return tuple(int(v) for v in items)
+
+
 def check_bool(name: str, value: Any) -> bool:
     """``value`` as a bool (Python or numpy); else ValueError."""
     if not isinstance(value, (bool, np.bool_)):
@@ -70,9 +91,38 @@ def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
     return value
 
 
+def check_bool_array(name: str, value: Any, n: int) -> np.ndarray:
+    """``value`` as a C-contiguous bool array of shape (n,) (bool dtype: 0/1 are not read as
+    flags); else ValueError."""
+    a = np.asarray(value)
+    if a.shape != (n,) or a.dtype != bool:
+        raise ValueError(f"{name} must be a boolean array of shape ({n},), got {a.dtype} "
+                         f"of shape {a.shape}")
+    return np.ascontiguousarray(a)
+
+
+def check_kernel(name: str, fn: Any, signature: str) -> None:
+    """ValueError unless ``fn`` is a numba-jitted function that takes the arguments of
+    ``signature`` (``"rhs(t, x, u, w, p, dx)"``): found when a plug-in is built, not by
+    numba's typing of the core a minute later."""
+    py = getattr(fn, "py_func", None)
+    if py is None:
+        raise ValueError(f"{name} must be a numba-jitted function (@njit) {signature}, "
+                         f"got {fn!r}")
+    sig = inspect.signature(py)
+    try:
+        sig.bind(*signature[signature.index("(") + 1:-1].split(", "))
+    except TypeError:
+        raise ValueError(f"{name} must have the signature {signature}, got "
+                         f"{py.__name__}{sig}") from None
+
+
 def as_batch(v: Any, n: int, width: int, name: str) -> np.ndarray:
     """``v`` as a finite, writeable C array (n, width); a (width,) vector is broadcast."""
-    v = np.asarray(v, dtype=float)
+    try:
+        v = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of numbers, got {v!r}") from None
     if v.ndim == 1:
         v = np.broadcast_to(v, (n, v.shape[0]))
     if v.shape != (n, width):

@@ -5,6 +5,7 @@ An in-loop controller is a :class:`ControllerSpec`: a name and one jitted law
     law(t, x, u_ext, p, u)   # writes the input u at time t from the fed-back state x
                              # (true or estimated), the external input u_ext (what the
                              # caller passes, e.g. an env's action) and parameters p
+                             # (``n_params`` of them, when the spec declares it)
 
 registered like a plant (:mod:`afo_gym.plugins`).  :class:`Controller` pairs a spec with its
 parameter vector and says what it is fed.  The four built in: ``hold`` (u = u_ext, what the
@@ -33,7 +34,7 @@ from numba import njit
 from numba.extending import overload
 
 from afo_gym import plugins
-from afo_gym._checks import check_number
+from afo_gym._checks import check_int, check_kernel, check_number
 from afo_gym.plants.half_car import HalfCarParams
 
 __all__ = ["BacksteppingGains", "Controller", "ControllerSpec", "CONTROLLERS",
@@ -42,17 +43,24 @@ __all__ = ["BacksteppingGains", "Controller", "ControllerSpec", "CONTROLLERS",
 
 @dataclass(frozen=True, eq=False)
 class ControllerSpec:
-    """A controller law for the core; ``n_states``/``n_inputs`` restrict the plants it fits."""
+    """A controller law for the core; ``n_states``/``n_inputs`` restrict the plants it fits,
+    ``n_params`` is the length of the parameter vector it reads (checked by
+    :class:`Controller`; None: not declared, any non-empty vector is passed on)."""
 
     name: str
     law: Callable[..., None]
     n_states: int | None = None
     n_inputs: int | None = None
+    n_params: int | None = None
     tag: plugins.Tag = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        if not hasattr(self.law, "py_func"):
-            raise ValueError("law must be a numba-jitted function (@njit)")
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"name must be a non-empty string, got {self.name!r}")
+        check_kernel("law", self.law, "law(t, x, u_ext, p, u)")
+        for attr in ("n_states", "n_inputs", "n_params"):
+            if getattr(self, attr) is not None:
+                object.__setattr__(self, attr, check_int(attr, getattr(self, attr), 1))
         object.__setattr__(self, "tag", plugins.register("controller", self.name, self,
                                                          self.law))
 
@@ -195,11 +203,13 @@ def _backstepping(t, x, u_ext, p, u):
     force_scalar(x, p[:12], p[12:15], u)
 
 
-HOLD = register_controller(ControllerSpec("hold", _hold))
-SQUARE_WAVE = register_controller(ControllerSpec("square_wave", _square_wave, n_inputs=1))
-SINE_WAVE = register_controller(ControllerSpec("sine_wave", _sine_wave, n_inputs=1))
+HOLD = register_controller(ControllerSpec("hold", _hold, n_params=1))  # p: one unused entry
+SQUARE_WAVE = register_controller(ControllerSpec("square_wave", _square_wave, n_inputs=1,
+                                                 n_params=2))
+SINE_WAVE = register_controller(ControllerSpec("sine_wave", _sine_wave, n_inputs=1,
+                                               n_params=2))
 BACKSTEPPING = register_controller(ControllerSpec("backstepping", _backstepping, n_states=8,
-                                                  n_inputs=2))
+                                                  n_inputs=2, n_params=15))
 
 
 @dataclass(frozen=True, eq=False)
@@ -216,9 +226,17 @@ class Controller:
             raise ValueError(f"spec must be a ControllerSpec, got {self.spec!r}")
         if self.feedback not in ("true", "estimate"):
             raise ValueError(f"feedback must be 'true' or 'estimate', got {self.feedback!r}")
-        p = np.array(self.params, dtype=float).reshape(-1)
+        try:
+            p = np.array(self.params, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ValueError(f"params must be a vector of numbers, got {self.params!r}") \
+                from None
         if p.size == 0 or not np.all(np.isfinite(p)):
             raise ValueError("params must be a non-empty finite vector")
+        n = self.spec.n_params
+        if n is not None and p.size != n:
+            raise ValueError(f"params of controller {self.spec.name!r} must have {n} "
+                             f"entries, got {p.size}")
         object.__setattr__(self, "params", p)
 
     @classmethod
@@ -227,15 +245,15 @@ class Controller:
 
     @classmethod
     def square_wave(cls, amplitude: float = 1.0, period: float = 2.0) -> Controller:
-        if not (np.isfinite(period) and period > 0 and np.isfinite(amplitude)):
-            raise ValueError("square wave needs a finite amplitude and a period > 0")
-        return cls(SQUARE_WAVE, np.array([amplitude, period], dtype=float))
+        """u = ±amplitude, + for the first half of each period (> 0)."""
+        return cls(SQUARE_WAVE, np.array([check_number("amplitude", amplitude),
+                                          check_number("period", period, 0.0)]))
 
     @classmethod
     def sine_wave(cls, amplitude: float = 1.0, period: float = 2.0) -> Controller:
-        if not (np.isfinite(period) and period > 0 and np.isfinite(amplitude)):
-            raise ValueError("sine wave needs a finite amplitude and a period > 0")
-        return cls(SINE_WAVE, np.array([amplitude, period], dtype=float))
+        """u = amplitude sin(2π t / period), period > 0."""
+        return cls(SINE_WAVE, np.array([check_number("amplitude", amplitude),
+                                        check_number("period", period, 0.0)]))
 
     @classmethod
     def backstepping(cls, params: HalfCarParams | None = None,

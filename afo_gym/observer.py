@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 from scipy.linalg import solve_continuous_lyapunov
 
-from afo_gym._checks import check_number
+from afo_gym._checks import check_int_tuple, check_keywords, check_number
 from afo_gym.fuzzy import FuzzyGrid
 
 __all__ = ["KAPPAS", "KAPPA_ALIASES", "KappaVariant", "ObserverConfig", "kappa", "kappa_id",
@@ -319,14 +319,11 @@ class ObserverConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kappa", kappa_id(self.kappa))
-        orders = tuple(self.orders)
-        if len(orders) < 1 or any(int(n) != n or n < 1 for n in orders):
-            raise ValueError(f"orders must be integers >= 1, got {self.orders}")
-        object.__setattr__(self, "orders", tuple(int(n) for n in orders))
+        object.__setattr__(self, "orders", check_int_tuple("orders", self.orders, 1))
         if not isinstance(self.grid, FuzzyGrid):
             raise ValueError("grid must be a FuzzyGrid")
-        eta = tuple(int(i) for i in self.eta_index)
-        if len(eta) != self.grid.n_inputs or min(eta) < 0:
+        eta = check_int_tuple("eta_index", self.eta_index, 0)
+        if len(eta) != self.grid.n_inputs:
             raise ValueError(f"eta_index must give {self.grid.n_inputs} indices >= 0, "
                              f"got {self.eta_index}")
         object.__setattr__(self, "eta_index", eta)
@@ -352,11 +349,10 @@ class ObserverConfig:
                                                                      "eta_index"))
 
     def replace(self, **changes: object) -> ObserverConfig:
-        """A copy with ``changes`` applied (validated); unknown names raise ValueError."""
+        """A copy with ``changes`` applied (validated); an unknown name raises
+        :class:`~afo_gym._checks.UnexpectedKeywordError` (as ``ObserverConfig(...)`` would)."""
         names = {f.name for f in fields(self)}
-        bad = sorted(set(changes) - names)
-        if bad:
-            raise ValueError(f"unknown observer setting(s) {bad}; valid: {sorted(names)}")
+        check_keywords("ObserverConfig.replace", changes, names)
         kwargs = {f.name: getattr(self, f.name) for f in fields(self)}
         kwargs.update(changes)
         return ObserverConfig(**kwargs)

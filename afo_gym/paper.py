@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from afo_gym._checks import check_choice, check_int, check_keywords, check_number
 from afo_gym.control import SQUARE_WAVE, BacksteppingGains, Controller
 from afo_gym.fuzzy import FuzzyGrid, Gaussian, Sigmoid, SmoothPartition
 from afo_gym.observer import ObserverConfig
@@ -97,32 +98,34 @@ class SimulationResult:
         return self.x_hat - self.x
 
 
-def _split(overrides: dict[str, Any], allowed: set[str]) -> tuple[dict, dict]:
-    bad = sorted(set(overrides) - allowed - _OBSERVER_KEYS)
-    if bad:
-        raise ValueError(f"unknown override(s) {bad}; valid: {sorted(allowed | _OBSERVER_KEYS)}")
+def _split(owner: str, overrides: dict[str, Any], allowed: set[str]) -> tuple[dict, dict]:
+    """(observer settings, the rest) of ``overrides``; an unknown name raises
+    :class:`~afo_gym._checks.UnexpectedKeywordError`."""
+    check_keywords(owner, overrides, allowed | _OBSERVER_KEYS)
     obs = {k: v for k, v in overrides.items() if k in _OBSERVER_KEYS}
     rest = {k: v for k, v in overrides.items() if k not in _OBSERVER_KEYS}
     return obs, rest
 
 
 def _n_steps(t_final: float, dt: float) -> int:
-    if not (np.isfinite(t_final) and t_final > 0):
-        raise ValueError(f"t_final must be a finite number > 0, got {t_final}")
-    if not (np.isfinite(dt) and 0 < dt <= t_final):
-        raise ValueError(f"dt must be in (0, t_final], got {dt}")
+    t_final, dt = check_number("t_final", t_final, 0.0), check_number("dt", dt, 0.0)
+    if dt > t_final:
+        raise ValueError(f"dt must be <= t_final ({t_final}), got {dt}")
     return int(round(t_final / dt))
 
 
 def _record_every(kw: dict[str, Any], default: int) -> int:
-    every = kw.get("record_every", default)
-    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
-        raise ValueError(f"record_every must be an integer >= 1, got {every!r}")
-    return int(every)
+    return check_int("record_every", kw.get("record_every", default), 1)
+
+
+def _seed(kw: dict[str, Any]) -> np.random.Generator:
+    """The noise generator of ``seed`` (an integer >= 0, default 0)."""
+    return np.random.default_rng(check_int("seed", kw.get("seed", 0), 0))
 
 
 def _typed(kw: dict[str, Any], name: str, cls: type) -> Any:
-    value = kw.get(name) or cls()
+    value = kw.get(name)
+    value = cls() if value is None else value
     if not isinstance(value, cls):
         raise ValueError(f"{name} must be a {cls.__name__}, got {value!r}")
     return value
@@ -154,8 +157,9 @@ def simulate_example1(**overrides: Any) -> SimulationResult:
     (2 s); ``noise_std`` (0: Gaussian noise on y, drawn at 1 kHz and held) and ``seed`` (0);
     ``membership_scale`` (3 factors for x̂1, x̂2, u, default 1: :func:`example1_grid`).
     """
-    obs_kw, kw = _split(overrides, {"t_final", "dt", "method", "record_every", "x0", "x_hat0",
-                                    "params", "membership_scale", *EXAMPLE1_INPUT_KEYS})
+    obs_kw, kw = _split("simulate_example1", overrides, {
+        "t_final", "dt", "method", "record_every", "x0", "x_hat0", "params", "membership_scale",
+        *EXAMPLE1_INPUT_KEYS})
     t_final, dt = kw.get("t_final", 20.0), kw.get("dt", 1e-4)
     record_every = _record_every(kw, 10)
     n = _n_steps(t_final, dt)
@@ -166,8 +170,7 @@ def simulate_example1(**overrides: Any) -> SimulationResult:
                     params=_typed(kw, "params", MassSpringDamperParams))
     ctrl = example1_input(kw.get("input", "square"), kw.get("amplitude", 1.0),
                           kw.get("period", 2.0))
-    noise = sensor_noise(np.random.default_rng(kw.get("seed", 0)), n + 1, 1, 1,
-                         kw.get("noise_std", 0.0), dt)
+    noise = sensor_noise(_seed(kw), n + 1, 1, 1, kw.get("noise_std", 0.0), dt)
     sim.reset(kw.get("x0", [0.5, 0.0]), kw.get("x_hat0", [1.0, 4.0]),
               u0=[ctrl.params[0] if ctrl.spec is SQUARE_WAVE else 0.0])
     settings = dict(kw, example=1, t_final=t_final, dt=dt, observer=obs)
@@ -178,7 +181,11 @@ def example1_grid(scale: Sequence[float]) -> FuzzyGrid:
     """Observer (42)'s memberships on η̂ = [x̂1, x̂2, u] with input j's stretched by
     ``scale[j]`` (centres and universe × s, Gaussian widths × s², sigmoid slopes / s; all
     ones: the paper's grid)."""
-    scale = np.asarray(scale, dtype=float)
+    try:
+        scale = np.asarray(scale, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"membership_scale must be 3 finite numbers > 0, got {scale!r}") \
+            from None
     if scale.shape != (3,) or not np.all(np.isfinite(scale) & (scale > 0)):
         raise ValueError(f"membership_scale must be 3 finite numbers > 0, got {scale!r}")
     parts = []
@@ -191,9 +198,8 @@ def example1_grid(scale: Sequence[float]) -> FuzzyGrid:
 
 def example1_input(name: str, amplitude: float, period: float) -> Controller:
     """Example 1's force u(t): the paper's square wave (``"square"``) or a sine (``"sine"``)."""
-    if name not in EXAMPLE1_INPUTS:
-        raise ValueError(f"input must be one of {list(EXAMPLE1_INPUTS)}, got {name!r}")
-    return EXAMPLE1_INPUTS[name](amplitude, period)
+    return EXAMPLE1_INPUTS[check_choice("input", name, tuple(EXAMPLE1_INPUTS))](amplitude,
+                                                                                 period)
 
 
 def simulate_example2(controller: str = "passive", feedback: str = "true",
@@ -207,12 +213,11 @@ def simulate_example2(controller: str = "passive", feedback: str = "true",
     (0.05 m), ``params`` (:class:`HalfCarParams` of the plant), ``gains``
     (:class:`BacksteppingGains`), ``ranges`` (fuzzy universes), ``seed`` (noise).
     """
-    if controller not in ("passive", "backstepping"):
-        raise ValueError(f"controller must be 'passive' or 'backstepping', got {controller!r}")
-    if feedback not in ("true", "estimate"):
-        raise ValueError(f"feedback must be 'true' or 'estimate', got {feedback!r}")
-    obs_kw, kw = _split(overrides, {"t_final", "dt", "method", "record_every",
-                                    "road_amplitude", "params", "gains", "ranges", "seed"})
+    check_choice("controller", controller, ("passive", "backstepping"))
+    check_choice("feedback", feedback, ("true", "estimate"))
+    obs_kw, kw = _split("simulate_example2", overrides, {
+        "t_final", "dt", "method", "record_every", "road_amplitude", "params", "gains",
+        "ranges", "seed"})
     t_final, dt = kw.get("t_final", 5.0), kw.get("dt", 1e-3)
     record_every = _record_every(kw, 1)
     n = _n_steps(t_final, dt)
@@ -220,12 +225,14 @@ def simulate_example2(controller: str = "passive", feedback: str = "true",
     params = _typed(kw, "params", HalfCarParams)
     sim = Simulator(half_car.SPEC, obs, n=1, dt=dt, method=kw.get("method", "rk4"),
                     params=params)
-    road = BumpRoad(amplitude=kw.get("road_amplitude", 0.05)).sample(
+    amplitude = check_number("road_amplitude", kw.get("road_amplitude", 0.05), 0.0,
+                             strict=False)
+    road = BumpRoad(amplitude=amplitude).sample(
         np.arange(2 * n + 3) * (dt / 2))
     sim.reset(np.zeros(8), np.zeros(8), road=road[None])
     ctrl = Controller.hold() if controller == "passive" else \
         Controller.backstepping(HalfCarParams(), _typed(kw, "gains", BacksteppingGains), feedback)
-    noise = sensor_noise(np.random.default_rng(kw.get("seed", 0)), n + 1, 1, 4, noise_std, dt)
+    noise = sensor_noise(_seed(kw), n + 1, 1, 4, noise_std, dt)
     settings = dict(kw, example=2, controller=controller, feedback=feedback,
                     noise_std=noise_std, t_final=t_final, dt=dt, observer=obs)
     return _run(sim, n, ctrl, noise, record_every, road, settings, False)

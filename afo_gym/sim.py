@@ -52,7 +52,14 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from afo_gym._checks import as_batch
+from afo_gym._checks import (
+    as_batch,
+    check_bool,
+    check_bool_array,
+    check_choice,
+    check_int,
+    check_number,
+)
 from afo_gym.control import Controller, control_law
 from afo_gym.fuzzy import cell_memberships, kron_rows, kron_weights, psi_dot
 from afo_gym.integrators import METHODS
@@ -698,15 +705,9 @@ class Simulator:
                              f"{plant.orders}")
         if max(observer.eta_index) >= plant.n_states + plant.n_inputs:
             raise ValueError("eta_index points past [x_hat, u]")
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
-        if isinstance(dt, bool) or not (isinstance(dt, (int, float, np.floating))
-                                        and np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ValueError(f"n must be an integer >= 1, got {n!r}")
-        self.plant, self.observer, self.n, self.dt, self.method = plant, observer, int(n), \
-            float(dt), method
+        check_choice("method", method, tuple(METHODS))
+        self.plant, self.observer, self.n, self.dt, self.method = plant, observer, \
+            check_int("n", n, 1), check_number("dt", dt, 0.0), method
         self._tab = METHODS[method].tableau()
         #: Parameters of each element's plant (n, n_params): may differ from the nominal.
         self.plant_params = np.tile(plant.params_array(params), (self.n, 1))
@@ -862,19 +863,28 @@ class Simulator:
     def reset(self, x0: np.ndarray, x_hat0: np.ndarray, road: np.ndarray | None = None,
               mask: np.ndarray | None = None, u0: np.ndarray | None = None,
               plant_params: np.ndarray | None = None) -> None:
-        """(Re)start the elements selected by ``mask`` (all by default).
+        """(Re)start the elements selected by ``mask`` (bool (n,); all by default).
 
         ``road`` (n_sel, T, n_exogenous) is tabulated on the dt/2 grid from t = 0.
+        ``plant_params`` ((n_params,) or (n_sel, n_params)) must pass the plant's checks
+        (:meth:`~afo_gym.plants.base.PlantSpec.params_batch`).  Every argument is checked
+        before anything changes.
         θ(0) = θ₀, with I(0) = (1 + c₂σ)θ₀ + c₂ẽ1(0)ψ(η̂(0)) (docs/model.md §4).
         """
-        sel = np.arange(self.n) if mask is None else np.flatnonzero(mask)
+        sel = np.arange(self.n) if mask is None else \
+            np.flatnonzero(check_bool_array("mask", mask, self.n))
         nx, nw, obs = self.plant.n_states, self.plant.n_exogenous, self.observer
         x0 = as_batch(x0, len(sel), nx, "x0")
         x_hat0 = as_batch(x_hat0, len(sel), nx, "x_hat0")
         u0 = np.zeros((len(sel), self.plant.n_inputs)) if u0 is None else \
             as_batch(u0, len(sel), self.plant.n_inputs, "u0")
+        if plant_params is not None:
+            plant_params = self.plant.params_batch(plant_params, len(sel))
         if road is not None:
-            road = np.asarray(road, dtype=float)
+            try:
+                road = np.asarray(road, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"road must be an array of numbers, got {road!r}") from None
             if road.ndim != 3 or road.shape[0] != len(sel) or road.shape[2] != nw:
                 raise ValueError(f"road must have shape ({len(sel)}, T, {nw}), got "
                                  f"{road.shape}")
@@ -890,8 +900,7 @@ class Simulator:
         else:
             self.road[sel] = 0.0
         if plant_params is not None:
-            self.plant_params[sel] = as_batch(plant_params, len(sel),
-                                              self.plant_params.shape[1], "plant_params")
+            self.plant_params[sel] = plant_params
         self.x[sel], self.x_hat[sel], self.u[sel] = x0, x_hat0, u0
         self.road_pos[sel] = 0
         self.status[sel] = Status.OK
@@ -927,29 +936,30 @@ class Simulator:
         ``u`` (n, m) is held over the steps (for the hold controller); ``noise``
         (n_steps, n, n_subsystems) is added to the measurements.  Elements whose status is
         not OK, or that ``active`` (bool (n,)) excludes, are left as they are.  ``stats``
-        refreshes :attr:`theta_norm` and :attr:`f_hat` at the end.
+        refreshes :attr:`theta_norm` and :attr:`f_hat` at the end.  ``record_every``: an
+        integer >= 0 (0: no records).
         """
-        ctrl = controller or Controller.hold()
+        ctrl = _HOLD if controller is None else controller
+        if not isinstance(ctrl, Controller):
+            raise ValueError(f"controller must be a Controller, got {ctrl!r}")
         ctrl.spec.check_plant(self.plant.n_states, self.plant.n_inputs)
         nsub, nu = self.observer.n_subsystems, self.plant.n_inputs
-        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) \
-                or n_steps < 0:
-            raise ValueError(f"n_steps must be an integer >= 0, got {n_steps!r}")
+        n_steps = check_int("n_steps", n_steps, 0)
+        record_every = check_int("record_every", record_every, 0)
+        stats = check_bool("stats", stats)
         u_ext = self.u.copy() if u is None else as_batch(u, self.n, nu, "u")
         if noise is None:
             noise = np.zeros((max(n_steps, 1), self.n, nsub))
         else:
-            noise = np.asarray(noise, dtype=float)
+            try:
+                noise = np.asarray(noise, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"noise must be an array of numbers, got {noise!r}") \
+                    from None
             if noise.shape != (n_steps, self.n, nsub) or not np.all(np.isfinite(noise)):
                 raise ValueError(f"noise must be finite with shape {(n_steps, self.n, nsub)}")
             noise = np.ascontiguousarray(noise)
-        if active is None:
-            active = self._all
-        else:
-            active = np.asarray(active)
-            if active.shape != (self.n,) or active.dtype != bool:
-                raise ValueError(f"active must be a boolean array of shape ({self.n},)")
-            active = np.ascontiguousarray(active)
+        active = self._all if active is None else check_bool_array("active", active, self.n)
         nx = self.plant.n_states
         if record_every > 0:
             n_rec = -(-n_steps // record_every)
@@ -972,8 +982,7 @@ _HOLD = Controller.hold()
 def sensor_noise(rng: np.random.Generator, n_steps: int, n: int, n_outputs: int, std: float,
                  dt: float, sensor_period: float = 1e-3) -> np.ndarray:
     """Gaussian measurement noise drawn every ``sensor_period`` and held in between."""
-    if not (np.isfinite(std) and std >= 0):
-        raise ValueError(f"noise_std must be finite and >= 0, got {std}")
+    std = check_number("noise_std", std, 0.0, strict=False)
     hold = max(1, int(round(sensor_period / dt)))
     n_draw = -(-n_steps // hold)
     draws = rng.normal(0.0, std, size=(n_draw, n, n_outputs)) if std > 0 else \

@@ -3,7 +3,16 @@
 import numpy as np
 import pytest
 
-from afo_gym.control import BacksteppingGains, backstepping_errors, backstepping_force
+from afo_gym.control import (
+    BACKSTEPPING,
+    HOLD,
+    SINE_WAVE,
+    SQUARE_WAVE,
+    BacksteppingGains,
+    Controller,
+    backstepping_errors,
+    backstepping_force,
+)
 from afo_gym.paper import simulate_example2
 from afo_gym.plants import half_car
 from afo_gym.plants.half_car import HalfCarParams
@@ -124,3 +133,30 @@ def test_square_wave_is_example1s_input():
     expected = np.where((t % period) < period / 2, amp, -amp)
     np.testing.assert_array_equal(rec.u[:, 0, 0], expected)
     assert np.mean(expected > 0) == pytest.approx(0.5, abs=0.01)  # three whole periods
+
+
+@pytest.mark.parametrize("spec, n", [(HOLD, 1), (SQUARE_WAVE, 2), (SINE_WAVE, 2),
+                                     (BACKSTEPPING, 15)])
+def test_builtin_laws_declare_and_check_their_parameter_count(spec, n):
+    """Each built-in law says how many parameters it reads; a Controller with another count
+    raises naming the law (a short vector was read past its end by the compiled law)."""
+    assert spec.n_params == n
+    Controller(spec, np.ones(n))
+    for bad in (n - 1, n + 1):
+        if bad < 1:
+            continue
+        with pytest.raises(ValueError, match=f"params of controller '{spec.name}' must have "
+                                             f"{n} entries, got {bad}"):
+            Controller(spec, np.ones(bad))
+    assert Controller.backstepping().params.size == BACKSTEPPING.n_params
+
+
+@pytest.mark.parametrize("make, args, match", [
+    (Controller.square_wave, (1.0, "2"), "period must be a number"),
+    (Controller.square_wave, (np.nan, 2.0), "amplitude must be finite"),
+    (Controller.sine_wave, (1.0, -2.0), "period must be > 0"),
+    (Controller.sine_wave, ("1", 2.0), "amplitude must be a number"),
+])
+def test_wave_inputs_name_the_bad_argument(make, args, match):
+    with pytest.raises(ValueError, match=match):
+        make(*args)

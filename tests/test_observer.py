@@ -5,6 +5,7 @@ from math import atanh, comb, tan
 import numpy as np
 import pytest
 
+from afo_gym._checks import UnexpectedKeywordError
 from afo_gym.fuzzy import FuzzyGrid, TriangularPartition
 from afo_gym.observer import (
     KAPPA_ALIASES,
@@ -175,8 +176,14 @@ def test_config_validation_of_structure():
         _config(eta_index=(0,))
     with pytest.raises(ValueError, match="orders"):
         _config(orders=(0,))
-    with pytest.raises(ValueError, match="unknown observer setting"):
+    with pytest.raises(UnexpectedKeywordError,  # a TypeError, as ObserverConfig(gain=3.0)
+                       match=r"ObserverConfig.replace\(\) got an unexpected keyword argument "
+                             r"'gain'"):
         _config().replace(gain=3.0)
+    with pytest.raises(ValueError, match="orders must be a non-empty sequence"):
+        _config(orders=2)
+    with pytest.raises(ValueError, match="eta_index must be a non-empty sequence"):
+        _config(eta_index=("x",))
     assert _config(kappa="sliding-arctan").kappa == "T1.5"
     assert _config().replace(k=5.0).k == 5.0
 

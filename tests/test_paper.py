@@ -9,6 +9,7 @@ road is an input the observer does not know, so Example 2's errors do not vanish
 import numpy as np
 import pytest
 
+from afo_gym._checks import UnexpectedKeywordError
 from afo_gym.paper import simulate_example1, simulate_example2
 
 EX1_T0, EX2_T0 = 5.0, 1.0
@@ -129,7 +130,6 @@ def test_example1_default_step_is_converged_and_large_step_is_not():
 
 
 @pytest.mark.parametrize("call, kwargs, match", [
-    (simulate_example1, dict(gain=3.0), "unknown override"),
     (simulate_example1, dict(t_final=-1.0), "t_final"),
     (simulate_example1, dict(dt=0.0), "dt"),
     (simulate_example1, dict(dt=30.0), "dt"),
@@ -153,3 +153,45 @@ def test_example1_default_step_is_converged_and_large_step_is_not():
 def test_bad_overrides_raise(call, kwargs, match):
     with pytest.raises(ValueError, match=match):
         call(**{"t_final": 0.01, **kwargs})
+
+
+@pytest.mark.parametrize("call", [simulate_example1, simulate_example2])
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(dt="1"), "dt must be a number, got '1'"),
+    (dict(t_final="1"), "t_final must be a number"),
+    (dict(noise_std="a"), "noise_std must be a number"),
+    (dict(seed=-1), "seed must be an integer >= 0"),
+    (dict(seed="a"), "seed must be an integer"),
+    (dict(seed=1.0), "seed must be an integer"),
+    (dict(record_every="1"), "record_every must be an integer"),
+    (dict(method=["rk4"]), "method must be one of"),
+    (dict(params=0), "params must be a"),
+])
+def test_bad_setting_types_name_the_argument(call, kwargs, match):
+    """A setting of the wrong type raises ValueError naming it (before: numpy's ufunc or
+    SeedSequence errors, or params=0 silently read as the nominal plant)."""
+    with pytest.raises(ValueError, match=match):
+        call(**{"t_final": 0.01, **kwargs})
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(amplitude="1"), "amplitude must be a number"),
+    (dict(period="2"), "period must be a number"),
+    (dict(input=["sine"]), "input must be one of"),
+    (dict(membership_scale="abc"), "membership_scale must be 3 finite numbers"),
+])
+def test_bad_example1_input_names_the_argument(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        simulate_example1(t_final=0.01, **kwargs)
+
+
+@pytest.mark.parametrize("call, name", [(simulate_example1, "simulate_example1"),
+                                        (simulate_example2, "simulate_example2")])
+def test_unknown_override_is_an_unexpected_keyword(call, name):
+    """An unknown override is a TypeError in Python's words (and a ValueError), as for the
+    envs: rule of afo_gym/_checks.py."""
+    with pytest.raises(UnexpectedKeywordError,
+                       match=rf"{name}\(\) got an unexpected keyword argument 'foo'"):
+        call(t_final=0.01, foo=1)
+    with pytest.raises(TypeError):
+        call(t_final=0.01, gain=3.0)

@@ -7,11 +7,13 @@ from __future__ import annotations
 import importlib.util
 from dataclasses import astuple, dataclass
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from numba import njit
 
 from afo_gym import plugins
+from afo_gym._checks import UnexpectedKeywordError
 from afo_gym.control import Controller, ControllerSpec
 from afo_gym.fuzzy import FuzzyGrid, TriangularPartition
 from afo_gym.observer import ObserverConfig
@@ -107,3 +109,94 @@ def test_core_calls_the_plugins_own_kernels_with_their_arguments():
         x = x + h * np.array([x[1], p.a * x[0] + p.b * u + p.c * w + p.d * t])
         t += h
     np.testing.assert_allclose(sim.x[0], x, rtol=1e-14)
+
+
+@njit
+def _rhs_no_w(t, x, u, dx):
+    dx[0] = x[1]
+
+
+@njit
+def _f_extra(x, u, p, out, extra):
+    out[0] = 0.0
+
+
+@njit
+def _law_no_t(x, u_ext, p, u):
+    u[0] = 0.0
+
+
+def _linear_spec(**changes):
+    kw = dict(name="test_bad_spec", orders=(2,), n_inputs=1, rhs=_linear_rhs,
+              unknown_f=_linear_f, params_cls=_LinearParams, n_exogenous=1)
+    return PlantSpec(**{**kw, **changes})
+
+
+@pytest.mark.parametrize("changes, match", [
+    (dict(rhs=_rhs_no_w), r"rhs must have the signature rhs\(t, x, u, w, p, dx\), got "
+                          r"_rhs_no_w\(t, x, u, dx\)"),
+    (dict(unknown_f=_f_extra), r"unknown_f must have the signature unknown_f\(x, u, p, out\)"),
+    (dict(rhs=_linear_rhs.py_func), "rhs must be a numba-jitted function"),
+    (dict(orders=2), "orders must be a non-empty sequence of integers >= 1"),
+    (dict(orders=("x",)), "orders must be a non-empty sequence"),
+    (dict(orders=(None,)), "orders must be a non-empty sequence"),
+    (dict(orders=(1.5,)), "orders must be a non-empty sequence"),
+    (dict(orders=()), "orders must be a non-empty sequence"),
+    (dict(default_observer=5), "default_observer must be None or a callable"),
+    (dict(params_cls=5), "params_cls must be a dataclass"),
+    (dict(n_inputs="1"), "n_inputs must be an integer"),
+    (dict(state_names="x"), "state_names must be a tuple of strings"),
+    (dict(state_names=(1, 2)), "state_names must be a tuple of strings"),
+])
+def test_plant_spec_rejects_bad_fields_when_built(changes, match):
+    """A kernel of the wrong signature, bad orders or a default observer that is no callable
+    raise naming the field when the spec is built (a wrong kernel was found by numba's typing
+    of the core, after ~40 s, in 2200 characters); nothing is registered."""
+    with pytest.raises(ValueError, match=match):
+        _linear_spec(**changes)
+    assert not any(key[1] == "test_bad_spec" for key in plugins._REGISTRY)
+
+
+def test_plant_spec_keeps_integral_orders_and_validates_parameter_vectors():
+    spec = _linear_spec(name="test_orders_spec", orders=[2.0])
+    assert spec.orders == (2,) and spec.n_params == 4
+    np.testing.assert_array_equal(spec.params_batch([1.0, 2.0, 3.0, 4.0], 2),
+                                  [[1.0, 2.0, 3.0, 4.0]] * 2)
+    with pytest.raises(ValueError, match="plant_params must have shape"):
+        spec.params_batch(np.ones(5), 1)
+
+
+@pytest.mark.parametrize("plant", [["mass_spring_damper"], 3, "no_such_plant"])
+def test_unknown_plant_names_the_registered_ones(plant):
+    with pytest.raises(ValueError, match="unknown plant.*registered: .*'mass_spring_damper'"):
+        plant_spec(plant)
+    with pytest.raises(ValueError, match="unknown plant.*registered"):
+        gym.make("AFO-Plant-v0", plant=plant)
+
+
+@pytest.mark.parametrize("changes, match", [
+    (dict(law=_law_no_t), r"law must have the signature law\(t, x, u_ext, p, u\)"),
+    (dict(law=_probe_law.py_func), "law must be a numba-jitted function"),
+    (dict(n_params=0), "n_params must be an integer >= 1"),
+    (dict(n_params=2.0), "n_params must be an integer"),
+    (dict(n_states="2"), "n_states must be an integer"),
+    (dict(name=""), "name must be a non-empty string"),
+])
+def test_controller_spec_rejects_bad_fields_when_built(changes, match):
+    with pytest.raises(ValueError, match=match):
+        ControllerSpec(**{"name": "test_bad_law", "law": _probe_law, **changes})
+
+
+def test_a_users_law_declares_its_parameter_count():
+    """n_params is optional (a spec without it passes any non-empty vector on, as before);
+    declared, a Controller of another length raises."""
+    Controller(PROBE, np.ones(2))
+    counted = ControllerSpec("test_probe_law_counted", _probe_law, n_params=3)
+    Controller(counted, np.array([0.4, 3.0, -2.0]))
+    with pytest.raises(ValueError, match="must have 3 entries, got 2"):
+        Controller(counted, np.ones(2))
+
+
+def test_unknown_keyword_of_a_plants_default_observer_is_a_type_error():
+    with pytest.raises(UnexpectedKeywordError, match="unexpected keyword argument 'foo'"):
+        plant_spec("mass_spring_damper").observer(foo=1)

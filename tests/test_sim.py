@@ -7,7 +7,7 @@ import pytest
 from numba import njit
 
 from afo_gym._reference import DenseReference
-from afo_gym.control import Controller
+from afo_gym.control import SQUARE_WAVE, Controller
 from afo_gym.fuzzy import FuzzyGrid, TriangularPartition
 from afo_gym.observer import ObserverConfig
 from afo_gym.paper import example1_observer, example2_observer
@@ -294,5 +294,65 @@ def test_simulator_rejects_bad_reset_and_advance():
 def test_controller_validation():
     with pytest.raises(ValueError, match="period"):
         Controller.square_wave(1.0, 0.0)
+    with pytest.raises(ValueError, match="period must be a number, got '2'"):
+        Controller.square_wave(1.0, "2")
+    with pytest.raises(ValueError, match="amplitude must be a number"):
+        Controller.sine_wave("1", 2.0)
+    with pytest.raises(ValueError, match="params must be a vector of numbers"):
+        Controller(SQUARE_WAVE, ["a", "b"])
     with pytest.raises(ValueError, match="feedback"):
         Controller.backstepping(feedback="noisy")
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(plant_params=np.zeros(9)), "plant_params is not a valid MassSpringDamperParams.*M0"),
+    (dict(plant_params=np.array([[1.0] + [0.0] * 8, [0.05] + [0.0] * 4 + [0.1] + [0.0] * 3])),
+     r"plant_params\[1\] is not a valid MassSpringDamperParams.*M0"),
+    (dict(plant_params=np.ones(8)), "plant_params must have shape"),
+    (dict(plant_params=np.full(9, np.nan)), "plant_params must be finite"),
+    (dict(plant_params=["a"] * 9), "plant_params must be an array of numbers"),
+    (dict(mask=np.array([True])), r"mask must be a boolean array of shape \(2,\)"),
+    (dict(mask=[0, 1]), "mask must be a boolean array"),
+    (dict(mask=np.ones(3, bool)), "mask must be a boolean array"),
+])
+def test_reset_rejects_bad_plant_params_and_mask_and_changes_nothing(kwargs, match):
+    """A bad reset raises naming the argument before it changes anything: the simulator still
+    runs from its last state (before the checks, plant_params with M0 = 0 divided by zero in
+    the core and a short mask was read as a selection)."""
+    sim = Simulator(MASS_SPRING_DAMPER, example1_observer(), n=2, dt=1e-4)
+    sim.reset([0.5, 0.0], [1.0, 4.0])
+    before = sim.plant_params.copy()
+    with pytest.raises(ValueError, match=match):
+        sim.reset([0.5, 0.0], [1.0, 4.0], **kwargs)
+    np.testing.assert_array_equal(sim.plant_params, before)
+    sim.advance(10)
+    assert np.all(sim.status == OK)
+
+
+def test_reset_takes_valid_per_element_plant_params():
+    sim = Simulator(MASS_SPRING_DAMPER, example1_observer(), n=2, dt=1e-4)
+    heavy = MASS_SPRING_DAMPER.params_array()
+    heavy[0] = 2.0
+    sim.reset([0.5, 0.0], [1.0, 4.0], mask=np.array([False, True]), plant_params=heavy)
+    np.testing.assert_array_equal(sim.plant_params[:, 0], [1.0, 2.0])
+
+
+@pytest.mark.parametrize("every, match", [
+    (1.5, "record_every must be an integer"), ("1", "record_every must be an integer"),
+    (-1, "record_every must be an integer >= 0"), (True, "record_every must be an integer")])
+def test_advance_rejects_bad_record_every(every, match):
+    sim = _hc_sim()
+    sim.reset(np.zeros(8), np.zeros(8))
+    with pytest.raises(ValueError, match=match):
+        sim.advance(5, record_every=every)
+
+
+def test_advance_rejects_a_controller_of_the_wrong_type_and_short_params():
+    sim = Simulator(MASS_SPRING_DAMPER, example1_observer(), dt=1e-4)
+    sim.reset([0.5, 0.0], [1.0, 4.0])
+    with pytest.raises(ValueError, match="controller must be a Controller"):
+        sim.advance(1, controller=SQUARE_WAVE)
+    with pytest.raises(ValueError, match="params of controller 'square_wave' must have 2"):
+        sim.advance(10, controller=Controller(SQUARE_WAVE, np.array([1.0])))
+    with pytest.raises(ValueError, match="stats must be a bool"):
+        sim.advance(1, stats=1)

@@ -11,7 +11,9 @@ given by two jitted kernels with these exact signatures:
     unknown_f(x, u, p, out)   # writes f_i (one per chain): the last-state derivatives
                               # without the exogenous/disturbance terms (what θᵀψ learns)
 
-and a frozen parameter dataclass with ``to_array()`` (its defaults are the nominal plant).
+and a frozen parameter dataclass with ``to_array()`` (its defaults are the nominal plant; when
+its fields are ``to_array()``'s entries in order, its checks also validate the parameter
+vectors a simulator is given, :meth:`PlantSpec.params_batch`).
 The compiled core reaches the kernels through :func:`plant_rhs` / :func:`plant_f` and the
 spec's tag (:mod:`afo_gym.plugins`).  A new plant is one file that builds a spec and calls
 :func:`register_plant`; nothing else changes.
@@ -20,7 +22,7 @@ spec's tag (:mod:`afo_gym.plugins`).  A new plant is one file that builds a spec
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, is_dataclass
 from functools import cached_property
 from typing import Any
 
@@ -28,6 +30,7 @@ import numpy as np
 from numba.extending import overload
 
 from afo_gym import plugins
+from afo_gym._checks import as_batch, check_int, check_int_tuple, check_kernel
 from afo_gym.observer import chain_starts
 
 __all__ = ["PlantSpec", "register_plant", "plant_spec", "PLANTS", "plant_rhs", "plant_f"]
@@ -54,29 +57,31 @@ class PlantSpec:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"name must be a non-empty string, got {self.name!r}")
-        orders = tuple(self.orders)
-        if not orders or any(isinstance(n, bool) or int(n) != n or n < 1 for n in orders):
-            raise ValueError(f"orders must be integers >= 1, got {self.orders!r}")
-        object.__setattr__(self, "orders", tuple(int(n) for n in orders))
+        object.__setattr__(self, "orders", check_int_tuple("orders", self.orders, 1))
         for name in ("n_inputs", "n_exogenous"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+            object.__setattr__(self, name, check_int(name, getattr(self, name), 0))
         if self.n_inputs < 1:
             raise ValueError(f"n_inputs must be >= 1, got {self.n_inputs}")
-        for kernel in ("rhs", "unknown_f"):
-            if not hasattr(getattr(self, kernel), "py_func"):
-                raise ValueError(f"{kernel} must be a numba-jitted function (@njit)")
-        if not callable(getattr(self.params_cls, "to_array", None)):
-            raise ValueError("params_cls must be a dataclass with a to_array() method")
+        check_kernel("rhs", self.rhs, "rhs(t, x, u, w, p, dx)")
+        check_kernel("unknown_f", self.unknown_f, "unknown_f(x, u, p, out)")
+        if not isinstance(self.params_cls, type) or not callable(
+                getattr(self.params_cls, "to_array", None)):
+            raise ValueError(f"params_cls must be a dataclass with a to_array() method, got "
+                             f"{self.params_cls!r}")
+        if self.default_observer is not None and not callable(self.default_observer):
+            raise ValueError(f"default_observer must be None or a callable (**overrides) -> "
+                             f"ObserverConfig, got {self.default_observer!r}")
         names = {"state_names": self.n_states, "input_names": self.n_inputs,
                  "exogenous_names": self.n_exogenous}
         for attr, size in names.items():
-            given = tuple(getattr(self, attr))
-            default = tuple(f"{attr[0]}{i + 1}" for i in range(size))
+            value = getattr(self, attr)
+            given = tuple(value) if isinstance(value, (tuple, list)) else None
+            if given is None or any(not isinstance(g, str) for g in given):
+                raise ValueError(f"{attr} must be a tuple of strings, got {value!r}")
             if given and len(given) != size:
                 raise ValueError(f"{attr} must have {size} names, got {len(given)}")
-            object.__setattr__(self, attr, given or default)
+            object.__setattr__(self, attr, given or tuple(f"{attr[0]}{i + 1}"
+                                                          for i in range(size)))
         tag = plugins.register("plant", self.name, self, self.rhs, self.unknown_f)
         object.__setattr__(self, "tag", tag)
 
@@ -108,6 +113,39 @@ class PlantSpec:
             raise ValueError(f"params must be a {self.params_cls.__name__}, got {params!r}")
         return np.asarray(params.to_array(), dtype=float)
 
+    @cached_property
+    def n_params(self) -> int:
+        """Length of the parameter vector (the nominal one's)."""
+        return self.params_array().size
+
+    @cached_property
+    def _rebuilds_params(self) -> bool:
+        """Whether ``params_cls(*vector)`` rebuilds a parameter vector (a dataclass whose
+        fields are ``to_array()``'s entries in order), so that its checks can validate one."""
+        if not is_dataclass(self.params_cls):
+            return False
+        nominal = self.params_array()
+        try:
+            rebuilt = self.params_cls(*nominal.tolist()).to_array()
+        except (TypeError, ValueError):
+            return False
+        return np.array_equal(rebuilt, nominal)
+
+    def params_batch(self, values: Any, n: int, name: str = "plant_params") -> np.ndarray:
+        """``values`` ((n_params,) or (n, n_params)) as n finite parameter vectors, each
+        passed through ``params_cls``'s checks (e.g. M0 > |dM|) where it rebuilds one; else
+        ValueError naming ``name``."""
+        batch = as_batch(values, n, self.n_params, name)
+        if self._rebuilds_params:
+            one = np.ndim(values) == 1  # one vector for every element: checked once
+            for i, row in enumerate(batch[:1] if one else batch):
+                try:
+                    self.params_cls(*row.tolist())
+                except (TypeError, ValueError) as e:
+                    raise ValueError(f"{name if one else f'{name}[{i}]'} is not a valid "
+                                     f"{self.params_cls.__name__}: {e}") from None
+        return batch
+
     def observer(self, **overrides: Any) -> Any:
         """The plant's default observer design with ``overrides`` applied."""
         if self.default_observer is None:
@@ -131,8 +169,9 @@ def plant_spec(plant: str | PlantSpec) -> PlantSpec:
     """The spec of a registered plant name, or ``plant`` itself."""
     if isinstance(plant, PlantSpec):
         return plant
-    if plant not in PLANTS:
-        raise ValueError(f"unknown plant {plant!r}; registered: {sorted(PLANTS)}")
+    if not isinstance(plant, str) or plant not in PLANTS:
+        raise ValueError(f"unknown plant {plant!r}: plant must be a PlantSpec or a registered "
+                         f"name; registered: {sorted(PLANTS)}")
     return PLANTS[plant]
 
 
