@@ -400,12 +400,13 @@ def test_sb3_adapter_seed_takes_valid_seeds_and_refuses_the_rest(seed):
         with pytest.raises(ValueError, match="seed"):
             sb3.seed(seed)
         return
-    assert sb3.seed(seed) == [None if seed is None else int(seed) + i for i in range(2)]
+    seeds = sb3.seed(seed)  # None: a drawn seed, as SB3's VecEnv.seed
+    first = seeds[0] if seed is None else int(seed)
+    assert isinstance(first, int) and seeds == [first + i for i in range(2)]
     sb3.reset()
-    if seed is not None:  # the drawn starts x(0) (the observation x̂(0) is fixed)
-        reference = vector(MSD, 2, "SameStep", 3)
-        reference.reset(seed=int(seed))
-        np.testing.assert_array_equal(sb3.venv.simulator.x, reference.unwrapped.simulator.x)
+    reference = vector(MSD, 2, "SameStep", 3)  # the drawn starts x(0) (x̂(0) is fixed)
+    reference.reset(seed=first)
+    np.testing.assert_array_equal(sb3.venv.simulator.x, reference.unwrapped.simulator.x)
 
 
 @pytest.mark.parametrize("mode", ["NextStep", "SameStep", "Disabled"])

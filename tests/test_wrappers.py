@@ -263,7 +263,7 @@ def test_an_action_the_native_envs_refuse_is_refused_before_the_wrapped_env(acti
         warnings.simplefilter("error")  # no ComplexWarning on the way
         with pytest.raises(ValueError, match=r"^action must"):
             env.step(action)
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match=r"^actions? must"):
             native.step(action)
     assert env.unwrapped.k == 1  # the wrapped env never saw it
     for good in ([0.5], np.array([1], np.int64), np.float64([0.5])):  # real, shape (1,)

@@ -90,7 +90,10 @@ class AFOEnv(TaskAccess, gym.Env):
         batch = self._batch
         if batch is None:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action)
+        try:
+            a = np.asarray(action)
+        except (TypeError, ValueError):  # a ragged list
+            raise ValueError(f"action must be an array of real numbers, got {action!r}") from None
         if a.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
         obs, reward, terminated, table = batch.step(a.reshape(1, -1))

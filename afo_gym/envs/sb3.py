@@ -88,7 +88,7 @@ class SB3VecEnv(VecEnv):
         if env.metadata["autoreset_mode"] != AutoresetMode.SAME_STEP:
             raise ValueError("the vector env must use autoreset_mode=SAME_STEP")
         self.venv = env
-        self.info_keys = check_info_keys(info_keys, env._batch.info_names)
+        self.info_keys = check_info_keys(info_keys, env.info_names)
         self._actions: tuple[Any] | None = None  # (actions,) of step_async, pending
         super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
         if seed is not None:
