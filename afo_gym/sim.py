@@ -781,6 +781,10 @@ class Simulator:
         return any(a is not b for a, b in zip(self.model_args() + self.state_args(), bound,
                                               strict=True))
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (and deep-copied) without its compiled entry points: found again on use."""
+        return {**self.__dict__, "_kernels": {}}
+
     def kernel(self, key: Any, dispatcher: Any, *args: Any) -> Any:
         """The compiled entry point of ``dispatcher`` for the types of ``args``, resolved once
         per simulator and ``key`` (:func:`afo_gym.plugins.entry_point`): the caller keeps

@@ -79,6 +79,22 @@ def test_unknown_command_and_bad_arguments_are_named(capsys):
     assert done.value.code == 2 and "--steps and --rounds must be >= 1" in capsys.readouterr().err
 
 
+def test_train_and_evaluate_refuse_bad_arguments_before_writing_anything(tmp_path, capsys):
+    out = tmp_path / "run"
+    for kwargs, named in (('{"foo": 1}', "unexpected keyword argument 'foo'"),
+                          ('{"noise_std": -1}', "noise_std")):
+        with pytest.raises(SystemExit) as done:
+            cli.main(["train", "--env", "AFO-MassSpringDamper-v0", "--env-kwargs", kwargs,
+                      "--out", str(out)])
+        assert done.value.code == 2 and named in capsys.readouterr().err
+    with pytest.raises(SystemExit) as done:
+        cli.main(["train", "--env", "AFO-NoSuchEnv-v0", "--out", str(out)])
+    assert done.value.code == 2 and "AFO-NoSuchEnv" in capsys.readouterr().err
+    assert not out.exists()  # no settings.json of a run that never started
+    with pytest.raises(SystemExit, match=r"^afo-gym evaluate: --model .*holds no model\.zip"):
+        cli.main(["evaluate", "--model", str(tmp_path / "none"), "--out", str(out)])
+
+
 def test_sb3_commands_name_the_missing_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "agents.sb3", None)  # as if SB3 were not installed
     with pytest.raises(SystemExit, match=r'afo-gym train needs .*pip install "afo-gym\[sb3\]"'):

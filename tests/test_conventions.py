@@ -7,7 +7,9 @@ numba compile); settings that only change values share the compiled kernels.
 
 from __future__ import annotations
 
+import copy
 import importlib.util
+import pickle
 import re
 import runpy
 import shlex
@@ -722,3 +724,30 @@ def test_rl_zoo3_trains_enjoys_and_records_a_real_time_video(tmp_path, monkeypat
     from moviepy.video.io.ffmpeg_reader import ffmpeg_parse_infos
 
     assert ffmpeg_parse_infos(str(videos[0]))["video_fps"] == 200  # one frame per 5 ms
+
+
+@pytest.mark.parametrize("clone", [copy.deepcopy, lambda env: pickle.loads(pickle.dumps(env))],
+                         ids=["deepcopy", "pickle"])
+def test_a_running_env_copies_and_its_copy_steps_alike(clone):
+    """Mid-episode, a copy (single env through gym.make, and the vector env) goes on exactly
+    as the original, and stepping one leaves the other alone."""
+    env = gym.make(HC, road="iso8608", noise_std=1e-3)
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.full(2, 0.3, np.float32))
+    twin = clone(env)
+    first = twin.step(np.full(2, 0.7, np.float32))[0]
+    for k in range(5):
+        a = np.full(2, 0.1 * k, np.float32)
+        obs = env.step(a)[0]
+        if k == 0:
+            assert not np.array_equal(obs, first)  # the twin's step did not move env
+            twin = clone(env)  # (again from here)
+            continue
+        np.testing.assert_array_equal(obs, twin.step(a)[0])
+    venv = gym.make_vec(MSD, num_envs=3, noise_std=1e-3)
+    venv.reset(seed=1)
+    venv.step(np.zeros((3, 1), np.float32))
+    vtwin = clone(venv)
+    a = np.full((3, 1), 0.2, np.float32)
+    np.testing.assert_array_equal(venv.step(a)[0], vtwin.step(a)[0])

@@ -101,6 +101,9 @@ def test_autoreset_steps_give_what_gymnasiums_sync_vector_env_gives(mode):
         for g, w in zip(got[:4], want[:4], strict=True):
             np.testing.assert_array_equal(g, w)
         info, ref = got[4], want[4]
+        for key in ("TimeLimit.truncated", "_TimeLimit.truncated"):  # added by rl_zoo3's patch
+            ref.pop(key, None)  # of Gymnasium's TimeLimit, once imported (not Gymnasium's)
+            ref.get("final_info", {}).pop(key, None)
         assert set(info) == set(ref)
         for key in ref.keys() - {"final_info", "final_obs"}:
             np.testing.assert_array_equal(np.asarray(info[key]), np.asarray(ref[key]), key)
@@ -130,6 +133,24 @@ def test_a_single_env_told_its_horizon_charges_a_termination_as_the_vector_env()
     untold = gym.make("AFO-Plant-v0", max_episode_steps=50, **kw)
     untold.reset(seed=0)
     assert untold.step(np.zeros(1))[4]["reward_termination"] == -999.0  # of its default 1000
+
+
+def test_set_attr_checks_the_settings_as_the_constructor_does():
+    venv = gym.make_vec("AFO-MassSpringDamper-v0", num_envs=2, max_episode_steps=5)
+    venv.set_attr("autoreset_mode", "same_step")
+    assert venv.autoreset_mode == venv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    with pytest.raises(ValueError, match="autoreset_mode must be one of"):
+        venv.set_attr("autoreset_mode", "bogus")
+    with pytest.raises(ValueError, match="render_mode must be"):
+        venv.set_attr("render_mode", "ascii")
+    venv.set_attr("max_episode_steps", 5)  # unchanged: fine
+    with pytest.raises(ValueError, match="max_episode_steps is fixed"):
+        venv.set_attr("max_episode_steps", 0)
+    sb3 = SB3VecEnv("AFO-MassSpringDamper-v0", num_envs=2)
+    with pytest.raises(ValueError, match="SAME_STEP"):
+        sb3.set_attr("autoreset_mode", AutoresetMode.NEXT_STEP)
+    with pytest.raises(ValueError, match="max_episode_steps is fixed"):
+        sb3.set_attr("max_episode_steps", 3)
 
 
 def test_threaded_core_equals_serial(monkeypatch):

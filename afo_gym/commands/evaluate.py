@@ -73,7 +73,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     args = parse_args(argv)
-    policy = load_sb3("evaluate").load_policy(args.model)
+    try:
+        policy = load_sb3("evaluate").load_policy(args.model)
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"afo-gym evaluate: --model {args.model}: {e}") from None
     env_id = policy.settings.get("env", HALF_CAR)
     base_kwargs = dict(policy.settings.get("env_kwargs", {}))
     if args.scenarios and env_id != HALF_CAR:

@@ -22,6 +22,7 @@ import multiprocessing as mp
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
@@ -88,6 +89,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--resume continues one run: give --seed, not --seeds")
     if args.observe:
         args.env_kwargs["observe"] = args.observe
+    try:  # the env's own checks of its settings, before anything is written
+        gym.make(args.env, **args.env_kwargs).close()
+    except (gym.error.Error, TypeError, ValueError) as e:
+        p.error(f"--env {args.env} --env-kwargs {json.dumps(args.env_kwargs)}: {e}")
     return args
 
 

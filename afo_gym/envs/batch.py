@@ -458,6 +458,11 @@ class EpisodeBatch:
         self._row_typed = [(name, kind) for name, _, _, kind in self._layout
                            if kind in (_INT, _BOOL)]
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (and deep-copied) without the compiled step's bundle, which holds this
+        batch's arrays: a copy binds its own on its first step."""
+        return {**self.__dict__, "_bundle": None, "_bound": ()}
+
     def seed(self, i: int, seed: int | None) -> None:
         self.rngs[i] = seeding.np_random(seed)[0]
 

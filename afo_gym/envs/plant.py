@@ -178,8 +178,9 @@ class PlantEnv(AFOEnv):
     ``Box(-1, 1, (n_inputs,), float32)``, scaled by ``max_force``; clipped, NaN/inf raise.
 
     ## Observation Space
-    ``Box(-state_high, state_high, (n_states,), float32)``: x̂ (``observe="estimate"``),
-    x (``"true"``) or y (``"measurement"``).  An estimate beyond the bounds counts as a
+    ``Box(-state_high, state_high, (n_states,), float32)``: x̂ (``observe="estimate"``) or
+    x (``"true"``); y, the first state of each chain (``"measurement"``), in a Box of those
+    states' bounds.  An estimate beyond the bounds counts as a
     diverged observer.
 
     ## Rewards

@@ -196,7 +196,10 @@ class SB3VecEnv(VecEnv):
         idx = self._indices(indices)
         if idx:
             self._require_all("set_attr", attr_name, idx)
-            setattr(self.venv, attr_name, value)
+            if attr_name == "autoreset_mode":
+                raise ValueError("set_attr('autoreset_mode'): the SB3 adapter runs the vector "
+                                 "env with SAME_STEP autoreset, which SB3's VecEnv means")
+            self.venv.set_shared_attr(attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:

@@ -10,7 +10,9 @@ Autoreset follows Gymnasium (``autoreset_mode``, an attribute and ``metadata`` e
 ``NEXT_STEP`` by default (the step after an episode ends resets that element, ignores its
 action and returns reward 0, and that element's observation and ``info`` are those of its
 reset), ``SAME_STEP`` (the final observation and info go into
-``info["final_obs"]``/``info["final_info"]`` and the returned ones are the new episode's;
+``info["final_obs"]``/``info["final_info"]``, masked by ``info["_final_obs"]``: one array
+over the batch, zeros where no episode ended, where ``SyncVectorEnv`` gives an object array
+with None there; the returned ones are the new episode's;
 the SB3 adapter and torchrl's ``GymWrapper`` use it) or ``DISABLED`` (no autoreset: the
 caller resets finished elements with ``reset(options={"reset_mask": mask})``, torchrl's
 preferred mode).  Episodes are truncated after ``max_episode_steps``.
@@ -273,7 +275,22 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
                 raise ValueError(f"set_attr({name!r}): the elements of {type(self).__name__} "
                                  f"share their attributes; got different values per element")
             values = first
-        setattr(self, name, values)
+        self.set_shared_attr(name, values)
+
+    def set_shared_attr(self, name: str, value: Any) -> None:
+        """Set an attribute the elements share, checked as the constructor checks it:
+        ``autoreset_mode`` (a mode or its name), ``render_mode``; ``max_episode_steps`` is
+        fixed when the env is made (its episodes are planned for it: another value raises)."""
+        if name == "autoreset_mode":
+            value = autoreset_mode_of(value)
+            self.metadata = {**self.metadata, "autoreset_mode": value}
+        elif name == "render_mode" and value not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or one of "
+                             f"{self.metadata['render_modes']}, got {value!r}")
+        elif name == "max_episode_steps" and value != self.max_episode_steps:
+            raise ValueError(f"max_episode_steps is fixed when the env is made (its episodes "
+                             f"are planned for {self.max_episode_steps}); make a new env")
+        setattr(self, name, value)
 
     def close_extras(self, **kwargs: Any) -> None:
         if self._viewer is not None:

@@ -91,7 +91,8 @@ def pd_law(t, x, u_ext, p, u):
     u[0] = min(max(-p[0] * x[0] - p[1] * x[1], -p[2]), p[2])
 
 
-PD = register_controller(ControllerSpec("duffing_pd", pd_law, n_states=2, n_inputs=1))
+PD = register_controller(ControllerSpec("duffing_pd", pd_law, n_states=2, n_inputs=1,
+                                        n_params=3))  # Controller checks p's length
 
 
 def simulate(feedback: str = "estimate", t_final: float = 30.0, dt: float = 0.01,
