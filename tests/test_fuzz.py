@@ -265,6 +265,8 @@ def test_vector_and_sb3_keyword_arguments_build_a_working_env_or_are_refused_by_
             assert any(k in str(err) for k in kwargs), err
             return
     n = env.num_envs
+    if front == "sb3" and kwargs["num_envs"] is None:  # the adapter's default for an env id
+        kwargs["num_envs"] = 1
     assert n == kwargs["num_envs"] >= 1
     obs = env.reset() if front == "sb3" else env.reset(seed=0)[0]
     assert np.isfinite(obs).all() and obs.shape == (n, 2)
