@@ -117,12 +117,17 @@ def check_kernel(name: str, fn: Any, signature: str) -> None:
                          f"{py.__name__}{sig}") from None
 
 
+def as_floats(name: str, value: Any, what: str = "an array") -> np.ndarray:
+    """``value`` as a float array; else (a string, a ragged list) ValueError naming it."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {what} of numbers, got {value!r}") from None
+
+
 def as_batch(v: Any, n: int, width: int, name: str) -> np.ndarray:
     """``v`` as a finite, writeable C array (n, width); a (width,) vector is broadcast."""
-    try:
-        v = np.asarray(v, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of numbers, got {v!r}") from None
+    v = as_floats(name, v)
     if v.ndim == 1:
         v = np.broadcast_to(v, (n, v.shape[0]))
     if v.shape != (n, width):

@@ -34,7 +34,7 @@ from numba import njit
 from numba.extending import overload
 
 from afo_gym import plugins
-from afo_gym._checks import check_int, check_kernel, check_number
+from afo_gym._checks import as_floats, check_int, check_kernel, check_number
 from afo_gym.plants.half_car import HalfCarParams
 
 __all__ = ["BacksteppingGains", "Controller", "ControllerSpec", "CONTROLLERS",
@@ -226,11 +226,7 @@ class Controller:
             raise ValueError(f"spec must be a ControllerSpec, got {self.spec!r}")
         if self.feedback not in ("true", "estimate"):
             raise ValueError(f"feedback must be 'true' or 'estimate', got {self.feedback!r}")
-        try:
-            p = np.array(self.params, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise ValueError(f"params must be a vector of numbers, got {self.params!r}") \
-                from None
+        p = as_floats("params", self.params, "a vector").reshape(-1).copy()  # (not the caller's)
         if p.size == 0 or not np.all(np.isfinite(p)):
             raise ValueError("params must be a non-empty finite vector")
         n = self.spec.n_params

@@ -54,6 +54,7 @@ from numba import njit, prange
 
 from afo_gym._checks import (
     as_batch,
+    as_floats,
     check_bool,
     check_bool_array,
     check_choice,
@@ -885,10 +886,7 @@ class Simulator:
         if plant_params is not None:
             plant_params = self.plant.params_batch(plant_params, len(sel))
         if road is not None:
-            try:
-                road = np.asarray(road, dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(f"road must be an array of numbers, got {road!r}") from None
+            road = as_floats("road", road)
             if road.ndim != 3 or road.shape[0] != len(sel) or road.shape[2] != nw:
                 raise ValueError(f"road must have shape ({len(sel)}, T, {nw}), got "
                                  f"{road.shape}")
@@ -955,11 +953,7 @@ class Simulator:
         if noise is None:
             noise = np.zeros((max(n_steps, 1), self.n, nsub))
         else:
-            try:
-                noise = np.asarray(noise, dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(f"noise must be an array of numbers, got {noise!r}") \
-                    from None
+            noise = as_floats("noise", noise)
             if noise.shape != (n_steps, self.n, nsub) or not np.all(np.isfinite(noise)):
                 raise ValueError(f"noise must be finite with shape {(n_steps, self.n, nsub)}")
             noise = np.ascontiguousarray(noise)

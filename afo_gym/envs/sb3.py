@@ -41,14 +41,13 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 from afo_gym._checks import check_int
-from afo_gym.envs.vector import AFOVectorEnv
+from afo_gym.envs.vector import AFOVectorEnv, _same
 
 #: Per-step ``info`` entries copied into SB3's per-env info dicts by default.
 DEFAULT_INFO_KEYS = ("theta_norm", "observer_diverged")
 
-#: What an element's attribute is called on the vector env, where the names differ.
-_ELEMENT_NAMES = {"observation_space": "single_observation_space",
-                  "action_space": "single_action_space"}
+#: Attributes the vector env's ``call`` gives per element (an element's space, generator).
+_PER_ELEMENT = ("observation_space", "action_space", "np_random")
 
 
 class ElementMethod:
@@ -166,7 +165,8 @@ class SB3VecEnv(VecEnv):
             raise ValueError(f"options must be None, a dict or a list of {n} dicts, got "
                              f"{options!r}")
         each = [o or {} for o in each]
-        if any(not _same_options(o, each[0]) for o in each[1:]):
+        if any(o.keys() != each[0].keys() or not all(_same(o[k], each[0][k]) for k in o)
+               for o in each[1:]):
             raise NotImplementedError("set_options: the elements of the batched env reset in "
                                       "one call and take the same options; got different "
                                       "options per element")
@@ -182,10 +182,10 @@ class SB3VecEnv(VecEnv):
         """Each target element's attribute, without calling it (a method comes back as an
         :class:`ElementMethod`); AttributeError if there is none."""
         idx = self._indices(indices)
-        if attr_name == "np_random":
-            rngs = self.venv.call("np_random")
-            return [rngs[i] for i in idx]
-        value = getattr(self.venv, _ELEMENT_NAMES.get(attr_name, attr_name))
+        if attr_name in _PER_ELEMENT:
+            values = self.venv.call(attr_name)
+            return [values[i] for i in idx]
+        value = getattr(self.venv, attr_name)
         if inspect.ismethod(value):
             return [ElementMethod(self, attr_name, i) for i in idx]
         return [value for _ in idx]
@@ -278,8 +278,7 @@ class SB3VecEnv(VecEnv):
         self.venv.close()
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        frames = self.venv.call("render")
-        return [frames[i] for i in range(self.num_envs)]
+        return self._frames(list(range(self.num_envs)))
 
 
 def check_info_keys(info_keys: Any, valid: Iterable[str]) -> tuple[str, ...]:
@@ -295,11 +294,3 @@ def check_info_keys(info_keys: Any, valid: Iterable[str]) -> tuple[str, ...]:
         raise ValueError(f"info_keys: unknown key(s) {', '.join(map(repr, bad))}; valid: "
                          f"{valid}")
     return keys
-
-
-def _same_options(a: dict, b: dict) -> bool:
-    """Whether two options dicts are equal (values compared as arrays where they are)."""
-    try:
-        return a.keys() == b.keys() and all(bool(np.all(a[k] == b[k])) for k in a)
-    except Exception:  # noqa: BLE001  (incomparable values are different)
-        return False

@@ -187,9 +187,7 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
             batch.reset(starting)
         obs, reward, terminated, table = batch.step(actions, active=~starting)
         if starting.any():  # their obs and info are the reset's, as a single env's reset()
-            obs_new, fresh = batch.evaluate()
-            obs[starting] = obs_new[starting]
-            table[starting] = fresh[starting]
+            self._fresh_rows(starting, obs, table)
         info = batch.info(table)
         truncated = np.zeros(self.num_envs, bool)
         if self.max_episode_steps is not None:
@@ -207,15 +205,20 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
             info["final_info"] = {**final, **dict.fromkeys(self._mask_keys, done)}
             info["_final_info"] = done
             batch.reset(done)
-            obs_new, fresh = batch.evaluate()
-            obs = np.where(done[:, None], obs_new, obs)
-            table[done] = fresh[done]  # the returned info is the new episodes'
+            self._fresh_rows(done, obs, table)  # the returned obs and info: the new episodes'
             info.update(batch.info(table))
         elif mode == AutoresetMode.NEXT_STEP:
             self._needs_reset = done
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
+
+    def _fresh_rows(self, mask: np.ndarray, obs: np.ndarray, table: np.ndarray) -> None:
+        """Overwrite the rows ``mask`` of a step's ``obs`` and ``table`` with those of the
+        elements' current (just reset) state, as :meth:`reset` returns them."""
+        obs_new, fresh = self._batch.evaluate()
+        obs[mask] = obs_new[mask]
+        table[mask] = fresh[mask]
 
     # -- rendering and the rest of the vector API ------------------------------------------
 
