@@ -55,7 +55,7 @@ def select(info: dict, keys: tuple[str, ...]) -> dict:
 def test_get_attr_and_has_attr_return_attributes_without_calling_them():
     sb3, dummy = pair()
     ref = SB3VecEnv(MSD, num_envs=2, max_episode_steps=4, info_keys=KEYS, **KW)
-    for env in (sb3, ref):
+    for env in (sb3, ref, dummy):
         env.seed(5)
         env.reset()
         env.step(np.zeros((2, 1)))
@@ -70,6 +70,8 @@ def test_get_attr_and_has_attr_return_attributes_without_calling_them():
     assert sb3.get_attr("render_mode") == dummy.get_attr("render_mode") == [None, None]
     rngs = sb3.get_attr("np_random")
     assert len(rngs) == 2 and rngs[0] is not rngs[1]
+    assert sb3.get_attr("np_random_seed") == dummy.get_attr("np_random_seed") == [5, 6]
+    assert sb3.get_attr("np_random_seed", indices=[1]) == [6]
     with pytest.raises(AttributeError):
         sb3.get_attr("no_such")
     with pytest.raises(IndexError, match="indices"):

@@ -95,6 +95,7 @@ def test_autoreset_steps_give_what_gymnasiums_sync_vector_env_gives(mode):
     assert native.get_attr("action_space") == sync.get_attr("action_space")
     native.reset(seed=3)
     sync.reset(seed=3)
+    assert native.get_attr("np_random_seed") == sync.get_attr("np_random_seed") == (3, 4)
     finals = 0
     for a in actions_for(env_id, n, 2 * horizon + 2).astype(np.float32):
         got, want = native.step(a), sync.step(a)

@@ -178,6 +178,8 @@ def test_an_unknown_keyword_is_a_type_error_and_a_value_error():
 @pytest.mark.parametrize("kwargs, name", [
     (dict(measure=[5]), "measure"), (dict(k=0.5), "k"), (dict(kappa="T9.9"), "kappa"),
     (dict(orders=(2, 2)), "orders"), (dict(state=[0]), "state"), (dict(state=[0, 9]), "state"),
+    (dict(state=[0, 0]), "state"), (dict(measure=[0, 0], orders=1, state=[0, 1]), "measure"),
+    (dict(measure=[Angle(0, 1), Angle(0, 1)], orders=1, state=[0, 1]), "measure"),
     (dict(method="leapfrog"), "method"), (dict(universes=[(1, 0), None, None]), "universes"),
     (dict(universes=[None]), "universes"), (dict(memberships=1), "memberships"),
     (dict(dt=0.03), "dt"), (dict(state=None, observation="wrapped"), "observation"),

@@ -76,7 +76,7 @@ class AFOEnv(TaskAccess, gym.Env):
             batch = EpisodeBatch(self.task, 1, self._horizon)
         super().reset(seed=seed)
         self._batch = batch
-        batch.rngs[0] = self.np_random
+        batch.rngs[0], batch.seeds[0] = self.np_random, self.np_random_seed
         batch.reset()
         obs, table = batch.evaluate()
         if self.render_mode == "human":

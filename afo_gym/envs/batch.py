@@ -398,7 +398,10 @@ class EpisodeBatch:
         self._road_horizon = max(self.horizon, task.default_horizon)
         check_batch_size(task, self.n, self._road_horizon)
         self.sim = Simulator(task.plant, task.observer, self.n, task.dt, task.method)
-        self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
+        drawn = [seeding.np_random(None) for _ in range(n)]
+        #: Each element's generator and the seed it was made from (``np_random_seed``).
+        self.rngs: list[np.random.Generator] = [rng for rng, _ in drawn]
+        self.seeds: list[int] = [int(s) for _, s in drawn]
         nx, ny, nu = task.plant.n_states, task.n_outputs, task.plant.n_inputs
         self.steps = np.zeros(self.n, np.int64)
         self.clip_count = np.zeros(self.n, np.int64)
@@ -464,7 +467,8 @@ class EpisodeBatch:
         return {**self.__dict__, "_bundle": None, "_bound": ()}
 
     def seed(self, i: int, seed: int | None) -> None:
-        self.rngs[i] = seeding.np_random(seed)[0]
+        rng, used = seeding.np_random(seed)
+        self.rngs[i], self.seeds[i] = rng, int(used)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Start new episodes for the elements in ``mask`` (all by default); :meth:`evaluate`

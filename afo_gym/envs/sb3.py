@@ -47,7 +47,7 @@ from afo_gym.envs.vector import AFOVectorEnv, _same
 DEFAULT_INFO_KEYS = ("theta_norm", "observer_diverged")
 
 #: Attributes the vector env's ``call`` gives per element (an element's space, generator).
-_PER_ELEMENT = ("observation_space", "action_space", "np_random")
+_PER_ELEMENT = ("observation_space", "action_space", "np_random", "np_random_seed")
 
 
 class ElementMethod:

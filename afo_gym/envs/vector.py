@@ -243,8 +243,9 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
 
     def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
         """As ``SyncVectorEnv.call``: one result per element.  ``"render"`` renders every
-        element, ``"np_random"`` gives each element's generator; any other attribute is
-        this env's (its elements share it): a method is called once, its result repeated."""
+        element, ``"np_random"`` and ``"np_random_seed"`` give each element's generator and
+        seed; any other attribute is this env's (its elements share it): a method is called
+        once, its result repeated."""
         n = self.num_envs
         if name == "render":
             if self.render_mode == "rgb_array" and self._batch.started.all():
@@ -252,6 +253,8 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
             return (None,) * n
         if name == "np_random":
             return tuple(self._batch.rngs)
+        if name == "np_random_seed":
+            return tuple(self._batch.seeds)
         if name in ("observation_space", "action_space"):  # an element's, as a single env's
             return (getattr(self, f"single_{name}"),) * n
         if not isinstance(name, str) or not hasattr(self, name):

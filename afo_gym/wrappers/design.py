@@ -58,7 +58,8 @@ Entry = int | Angle
 
 
 def _entries(name: str, value: Any, d: int | None = None) -> tuple[Entry, ...]:
-    """A non-empty tuple of observation entries (indices < ``d``, or :class:`Angle`)."""
+    """A non-empty tuple of distinct observation entries (indices < ``d``, or
+    :class:`Angle`)."""
     try:
         out = tuple(value)
     except TypeError:
@@ -74,7 +75,10 @@ def _entries(name: str, value: Any, d: int | None = None) -> tuple[Entry, ...]:
         limit = f" below {d}" if d is not None else ""
         raise ValueError(f"{name} must be a non-empty sequence of indices or Angle(cos, sin)"
                          f"{limit}, got {value!r}")
-    return tuple(e if isinstance(e, Angle) else int(e) for e in out)
+    out = tuple(e if isinstance(e, Angle) else int(e) for e in out)
+    if len(set(out)) != len(out):
+        raise ValueError(f"{name} must not repeat an entry, got {value!r}")
+    return out
 
 
 def _indices(name: str, value: Any, bound: int) -> tuple[int, ...]:
@@ -82,8 +86,6 @@ def _indices(name: str, value: Any, bound: int) -> tuple[int, ...]:
     out = _entries(name, value, bound)
     if any(isinstance(e, Angle) for e in out):
         raise ValueError(f"{name} must hold indices only, got {value!r}")
-    if len(set(out)) != len(out):
-        raise ValueError(f"{name} must not repeat an index, got {value!r}")
     return out
 
 
