@@ -454,17 +454,20 @@ class EpisodeBatch:
         self._threads = numba.get_num_threads() if self.sim.parallel else 0
         self._bundle: Any = None
         self._bound: tuple = ()  # the simulator's arrays the bundle holds
-        # info of one row: one itemgetter over the row, then the int and bool entries typed.
+        self._kernel: Any = None  # the step's compiled entry point, found on the first step
+        # info of one row: one itemgetter over the row, then the int and bool entries typed
+        # (by position in its result).
         self._row_names = [name for name, *_ in self._layout]
         self._row_get = operator.itemgetter(*(slice(lo, hi) if kind == _VEC else lo
                                               for _, lo, hi, kind in self._layout))
-        self._row_typed = [(name, kind) for name, _, _, kind in self._layout
+        self._row_typed = [(j, kind == _BOOL) for j, (*_, kind) in enumerate(self._layout)
                            if kind in (_INT, _BOOL)]
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickled (and deep-copied) without the compiled step's bundle, which holds this
-        batch's arrays: a copy binds its own on its first step."""
-        return {**self.__dict__, "_bundle": None, "_bound": ()}
+        batch's arrays, and its entry point: a copy binds and finds its own on its first
+        step."""
+        return {**self.__dict__, "_bundle": None, "_bound": (), "_kernel": None}
 
     def seed(self, i: int, seed: int | None) -> None:
         rng, used = seeding.np_random(seed)
@@ -554,10 +557,14 @@ class EpisodeBatch:
         terminated = np.empty(self.n, bool)
         args = (self._bundle, substeps, a, act, table, obs, terminated)
         if self._threads:
-            ok = sim.kernel(("step", self._threads), _step_bundle_parallel, self._threads,
-                            *args)(self._threads, *args)
+            if self._kernel is None:
+                self._kernel = sim.kernel(("step", self._threads), _step_bundle_parallel,
+                                          self._threads, *args)
+            ok = self._kernel(self._threads, *args)
         else:
-            ok = sim.kernel(("step",), _step_bundle, *args)(*args)
+            if self._kernel is None:
+                self._kernel = sim.kernel(("step",), _step_bundle, *args)
+            ok = self._kernel(*args)
         return obs, terminated, table, ok
 
     @property
@@ -569,11 +576,10 @@ class EpisodeBatch:
         """``info`` from a step's table: arrays over the batch, or numpy values of one
         ``row`` (vectors are views of the row; float64, int64 and bool scalars)."""
         if row is not None:
-            info = dict(zip(self._row_names, self._row_get(table[row])))  # noqa: B905 (same length by construction)
-            for name, kind in self._row_typed:
-                v = info[name]
-                info[name] = v > 0 if kind == _BOOL else np.int64(v)
-            return info
+            values = list(self._row_get(table[row]))
+            for j, is_bool in self._row_typed:  # (np.int64 of a Python int: twice as fast)
+                values[j] = values[j] > 0 if is_bool else np.int64(int(values[j]))
+            return dict(zip(self._row_names, values))  # noqa: B905 (same length by construction)
         out = {}
         for name, lo, hi, kind in self._layout:
             col = table[:, lo:hi] if kind == _VEC else table[:, lo]
