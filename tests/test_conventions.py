@@ -640,6 +640,24 @@ def test_torchrl_gymenv_passes_check_env_specs_and_reads_every_info_entry():
     assert rollout["next", "state"].shape == (100, 8)
 
 
+def test_torchrl_reads_every_info_entry_of_the_wrapped_inverted_pendulum():
+    """The stock InvertedPendulum-v5 fails torchrl's default info reader (``reward_survive``
+    is an int, and absent at reset); the task gives it as a float at reset too."""
+    pytest.importorskip("torchrl")
+    pytest.importorskip("mujoco")
+    from torchrl.envs.libs.gym import GymEnv, default_info_dict_reader
+    from torchrl.envs.utils import check_env_specs
+
+    env = GymEnv("AFO-InvertedPendulum-v0")
+    env.set_info_dict_reader(default_info_dict_reader())
+    check_env_specs(env)
+    env.set_seed(0)
+    rollout = env.rollout(20)
+    np.testing.assert_array_equal(rollout["next", "reward_survive"].flatten().numpy(),
+                                  rollout["next", "reward"].flatten().double().numpy())
+    assert rollout["reward_survive"][0] == 0 and rollout["next", "theta_norm"][-1] > 0
+
+
 def test_torchrl_wraps_the_native_vector_env():
     pytest.importorskip("torchrl")
     ns = _run_snippet(_snippet("python", "GymWrapper("))

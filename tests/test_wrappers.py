@@ -346,6 +346,22 @@ def test_checkers_pass(env_id):
 
 
 @pytest.mark.parametrize("env_id", TASK_IDS)
+def test_a_tasks_reset_and_step_give_the_same_numpy_info_keys(env_id):
+    """As every afo-gym env: torchrl's info reader builds its specs from the reset's info
+    (InvertedPendulum-v5 gives ``reward_survive``, a Python int, at a step only)."""
+    env = gym.make(env_id)
+    _, info = env.reset(seed=0)
+    for _ in range(3):
+        _, reward, _, _, step_info = env.step(np.zeros(1, np.float32))
+        assert set(step_info) == set(info)
+        assert [k for k, v in {**info, **step_info}.items()
+                if not isinstance(v, (np.ndarray, np.generic))] == []
+        if "reward_survive" in step_info:
+            assert info["reward_survive"] == 0.0 and step_info["reward_survive"] == reward
+            assert isinstance(step_info["reward_survive"], np.float64)
+
+
+@pytest.mark.parametrize("env_id", TASK_IDS)
 def test_seeded_runs_repeat_exactly(env_id):
     acts = np.random.default_rng(3).uniform(-1, 1, (40, 1)).astype(np.float32)
     a, b = (rollout(gym.make(env_id), acts, seed=11) for _ in range(2))

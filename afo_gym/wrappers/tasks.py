@@ -32,8 +32,8 @@ from afo_gym.wrappers.design import Angle
 from afo_gym.wrappers.single import AdaptiveFuzzyObserver
 from afo_gym.wrappers.vector import AdaptiveFuzzyObserverVector
 
-__all__ = ["DESIGNS", "STOCK", "TASKS", "inverted_pendulum", "mountain_car", "pendulum",
-           "register", "stock_env", "vector"]
+__all__ = ["DESIGNS", "STEP_INFO", "STOCK", "TASKS", "StepInfoAtReset", "inverted_pendulum",
+           "mountain_car", "pendulum", "register", "stock_env", "vector"]
 
 #: The stock env under each task.
 STOCK = {"AFO-Pendulum-v0": "Pendulum-v1",
@@ -55,13 +55,42 @@ DESIGNS: dict[str, dict[str, Any]] = {
 }
 
 
+#: The ``info`` entries a stock env gives at a step only (InvertedPendulum-v5's
+#: ``reward_survive``, a Python int), with their value at a reset: a task gives them at both,
+#: as float64, so that its reset and step have the same numpy-valued keys as every afo-gym
+#: env's (torchrl's info reader builds its specs from the reset and needs a ``dtype``).
+STEP_INFO: dict[str, dict[str, float]] = {"AFO-InvertedPendulum-v0": {"reward_survive": 0.0}}
+
+
+class StepInfoAtReset(gym.Wrapper):
+    """``defaults`` (name → value at a reset) in the reset's ``info``, and those entries of a
+    step's ``info`` as ``np.float64``."""
+
+    def __init__(self, env: gym.Env, defaults: dict[str, float]) -> None:
+        super().__init__(env)
+        self.defaults = dict(defaults)
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        return obs, {**{k: np.float64(v) for k, v in self.defaults.items()}, **info}
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        for k in self.defaults.keys() & info.keys():
+            info[k] = np.float64(info[k])
+        return obs, reward, terminated, truncated, info
+
+
 def stock_env(env_id: str, render_mode: str | None = None,
               env_kwargs: dict[str, Any] | None = None) -> gym.Env:
     """The stock env under ``env_id`` (bare: the task adds the time limit), actions
-    normalised to [-1, 1]."""
+    normalised to [-1, 1], its step-only ``info`` entries given at a reset too
+    (:data:`STEP_INFO`)."""
     if env_kwargs is not None and not isinstance(env_kwargs, dict):
         raise ValueError(f"env_kwargs must be a dict, got {env_kwargs!r}")
     env = gym.make(STOCK[env_id], render_mode=render_mode, **(env_kwargs or {})).unwrapped
+    if env_id in STEP_INFO:
+        env = StepInfoAtReset(env, STEP_INFO[env_id])
     space = env.action_space
     if np.all(space.low == -1) and np.all(space.high == 1):
         return env
@@ -158,6 +187,9 @@ def inverted_pendulum(render_mode: str | None = None, env_kwargs: dict[str, Any]
 
     ## Episode End
     Terminated when |θ| > 0.2 (true state); truncated after 1000 steps.
+
+    ``info`` holds the stock env's ``reward_survive`` as a float, 0 at a reset
+    (:data:`STEP_INFO`), besides the observer's entries.
     """
     return _task("AFO-InvertedPendulum-v0", render_mode, env_kwargs, settings)
 
