@@ -455,13 +455,14 @@ class EpisodeBatch:
         self._bundle: Any = None
         self._bound: tuple = ()  # the simulator's arrays the bundle holds
         self._kernel: Any = None  # the step's compiled entry point, found on the first step
-        # info of one row: one itemgetter over the row, then the int and bool entries typed
-        # (by position in its result).
+        # info of one row (or of the batch, through table.T): one itemgetter over the row,
+        # then the int and bool entries typed (by position in its result).
         self._row_names = [name for name, *_ in self._layout]
         self._row_get = operator.itemgetter(*(slice(lo, hi) if kind == _VEC else lo
                                               for _, lo, hi, kind in self._layout))
         self._row_typed = [(j, kind == _BOOL) for j, (*_, kind) in enumerate(self._layout)
                            if kind in (_INT, _BOOL)]
+        self._vectors = [j for j, (*_, kind) in enumerate(self._layout) if kind == _VEC]
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickled (and deep-copied) without the compiled step's bundle, which holds this
@@ -580,12 +581,12 @@ class EpisodeBatch:
             for j, is_bool in self._row_typed:  # (np.int64 of a Python int: twice as fast)
                 values[j] = values[j] > 0 if is_bool else np.int64(int(values[j]))
             return dict(zip(self._row_names, values))  # noqa: B905 (same length by construction)
-        out = {}
-        for name, lo, hi, kind in self._layout:
-            col = table[:, lo:hi] if kind == _VEC else table[:, lo]
-            out[name] = col > 0 if kind == _BOOL else (col.astype(np.int64) if kind == _INT
-                                                       else col)
-        return out
+        columns = list(self._row_get(table.T))  # (the same getter: rows of table.T)
+        for j in self._vectors:
+            columns[j] = columns[j].T
+        for j, is_bool in self._row_typed:
+            columns[j] = columns[j] > 0 if is_bool else columns[j].astype(np.int64)
+        return dict(zip(self._row_names, columns))  # noqa: B905 (same length by construction)
 
 
 # ---------------------------------------------------------------------------------------------

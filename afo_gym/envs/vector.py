@@ -183,18 +183,23 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
         actions = batch.check_action(actions)  # before an autoreset, which it must not consume
         mode = self.autoreset_mode
         starting = self._needs_reset
-        if starting.any():  # NEXT_STEP: these elements reset now instead of stepping
+        any_start = bool(starting.any())
+        if any_start:  # NEXT_STEP: these elements reset now instead of stepping
             batch.reset(starting)
-        obs, reward, terminated, table = batch.step(actions, active=~starting)
-        if starting.any():  # their obs and info are the reset's, as a single env's reset()
-            self._fresh_rows(starting, obs, table)
+            obs, reward, terminated, table = batch.step(actions, active=~starting)
+            self._fresh_rows(starting, obs, table)  # their obs and info: the reset's
+        else:
+            obs, reward, terminated, table = batch.step(actions)
         info = batch.info(table)
         truncated = np.zeros(self.num_envs, bool)
         if self.max_episode_steps is not None:
             truncated = (batch.steps >= self.max_episode_steps) & ~terminated
-        reward = np.where(starting, 0.0, reward)
-        terminated &= ~starting
-        truncated &= ~starting
+        if any_start:
+            reward = np.where(starting, 0.0, reward)
+            terminated &= ~starting
+            truncated &= ~starting
+        else:
+            reward = reward.copy()  # (a column of the table that info's arrays view)
         done = terminated | truncated
         info.update(dict.fromkeys(self._mask_keys, np.ones(self.num_envs, bool)))
         self._needs_reset = np.zeros(self.num_envs, bool)
