@@ -16,7 +16,8 @@ The elements of the batched env share their attributes and methods, so SB3's per
 work where they have a per-element meaning: ``get_attr`` returns values without calling
 anything (a method comes back as a callable of that element, ``get_attr(name)[i](...)`` being
 ``env_method(name, ..., indices=i)[0]``; ``observation_space``/``action_space`` are the
-element's, ``np_random`` each element's generator); ``env_method("reset", indices=...)``
+element's, ``np_random``/``np_random_seed`` each element's generator/seed);
+``env_method("reset", indices=...)``
 resets those elements only (one ``(obs, info)`` each; their episode statistics restart)
 and ``env_method("render", ...)`` gives their frames.  Any other method, and ``set_attr``,
 act on every element at once: for ``indices`` that are not every element they raise
@@ -41,13 +42,10 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 from afo_gym._checks import check_int
-from afo_gym.envs.vector import AFOVectorEnv, _same
+from afo_gym.envs.vector import PER_ELEMENT_ATTRS, AFOVectorEnv, _same
 
 #: Per-step ``info`` entries copied into SB3's per-env info dicts by default.
 DEFAULT_INFO_KEYS = ("theta_norm", "observer_diverged")
-
-#: Attributes the vector env's ``call`` gives per element (an element's space, generator).
-_PER_ELEMENT = ("observation_space", "action_space", "np_random", "np_random_seed")
 
 
 class ElementMethod:
@@ -182,7 +180,7 @@ class SB3VecEnv(VecEnv):
         """Each target element's attribute, without calling it (a method comes back as an
         :class:`ElementMethod`); AttributeError if there is none."""
         idx = self._indices(indices)
-        if attr_name in _PER_ELEMENT:
+        if attr_name in PER_ELEMENT_ATTRS:
             values = self.venv.call(attr_name)
             return [values[i] for i in idx]
         value = getattr(self.venv, attr_name)

@@ -20,10 +20,10 @@ preferred mode).  Episodes are truncated after ``max_episode_steps``.
 The rest of Gymnasium's vector API: ``render()`` gives a tuple of one frame per element
 (``render_mode="rgb_array"``) or shows the first four side by side (``"human"``);
 ``call(name, ...)``, ``get_attr(name)`` and ``set_attr(name, values)`` work as for a
-``SyncVectorEnv`` on the attributes of this env, which its elements share (``"render"`` and
-``"np_random"`` give one value per element, ``"observation_space"`` and ``"action_space"``
-an element's space); ``set_attr`` takes one value or the same value
-for every element.  ``metadata["render_fps"]`` is 1/``control_period``.
+``SyncVectorEnv`` on the attributes of this env, which its elements share (``"render"``,
+``"np_random"`` and ``"np_random_seed"`` give one value per element, ``"observation_space"``
+and ``"action_space"`` an element's space: :data:`PER_ELEMENT_ATTRS`); ``set_attr`` takes
+one value or the same value for every element.  ``metadata["render_fps"]`` is 1/``control_period``.
 
 What cannot be changed from here: ``gym.make_vec(id, ..., vector_kwargs={...})`` raises in
 Gymnasium itself ("Custom vector environment can be passed arguments only through
@@ -56,6 +56,9 @@ from afo_gym.envs.rendering import HumanViewer
 
 #: Elements shown side by side by ``render_mode="human"``.
 HUMAN_TILES = 4
+#: The attributes ``call``/``get_attr`` give one value per element of (an element's space,
+#: generator and seed); every other attribute is the env's, shared by its elements.
+PER_ELEMENT_ATTRS = ("observation_space", "action_space", "np_random", "np_random_seed")
 
 
 def autoreset_mode_of(value: AutoresetMode | str) -> AutoresetMode:
@@ -256,12 +259,12 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
             if self.render_mode == "rgb_array" and self._batch.started.all():
                 return tuple(self.task.render_frame(self._batch.sim, i) for i in range(n))
             return (None,) * n
-        if name == "np_random":
-            return tuple(self._batch.rngs)
-        if name == "np_random_seed":
-            return tuple(self._batch.seeds)
-        if name in ("observation_space", "action_space"):  # an element's, as a single env's
-            return (getattr(self, f"single_{name}"),) * n
+        if name in PER_ELEMENT_ATTRS:
+            if name == "np_random":
+                return tuple(self._batch.rngs)
+            if name == "np_random_seed":
+                return tuple(self._batch.seeds)
+            return (getattr(self, f"single_{name}"),) * n  # an element's, as a single env's
         if not isinstance(name, str) or not hasattr(self, name):
             raise AttributeError(f"{type(self).__name__} has no attribute {name!r}")
         value = getattr(self, name)
