@@ -572,10 +572,12 @@ def test_road_class_is_one_letter(value, road):
 def test_complex_string_bool_and_object_actions_are_refused_without_warnings(action):
     for env in (gym.make(HC).unwrapped, gym.make_vec(HC, num_envs=1)):
         env.reset(seed=0)
-        a = action if isinstance(env, HalfCarEnv) else np.asarray(action)[None]
+        single = isinstance(env, HalfCarEnv)
+        a = action if single else np.asarray(action)[None]
+        name = "action" if single else "actions"  # the error names step's argument
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            with pytest.raises(ValueError, match="real numbers"):
+            with pytest.raises(ValueError, match=f"^{name} must be real numbers"):
                 env.step(a)
 
 

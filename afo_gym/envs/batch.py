@@ -515,7 +515,7 @@ class EpisodeBatch:
         a = np.asarray(action)
         if a.dtype != np.float64:
             if a.dtype.kind not in REAL_KINDS:
-                raise ValueError(f"actions must be real numbers, got dtype {a.dtype}")
+                raise ValueError(f"action must be real numbers, got dtype {a.dtype}")
             a = a.astype(np.float64)
         if a.shape != self._action_shape:
             raise ValueError(f"actions must have shape {self._action_shape}, got {a.shape}")

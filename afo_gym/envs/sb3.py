@@ -168,10 +168,8 @@ class SB3VecEnv(VecEnv):
             raise NotImplementedError("set_options: the elements of the batched env reset in "
                                       "one call and take the same options; got different "
                                       "options per element")
-        if "reset_mask" in each[0]:
-            raise ValueError("options: 'reset_mask' is the vector env's, not an element's "
-                             "(reset() resets every element; reset some with "
-                             "env_method('reset', indices=...))")
+        _refuse_reset_mask(each[0], "reset() resets every element; reset some with "
+                                    "env_method('reset', indices=...)")
         super().set_options(each[0])
 
     # -- SB3's per-env calls ----------------------------------------------------------------
@@ -233,9 +231,7 @@ class SB3VecEnv(VecEnv):
             raise ValueError(f"env_method('reset'): indices must not repeat, got {idx}")
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"options must be a dict or None, got {options!r}")
-        if options and "reset_mask" in options:
-            raise ValueError("options: 'reset_mask' is the vector env's, not an element's "
-                             "(give indices)")
+        _refuse_reset_mask(options or {}, "give indices")
         mask = np.zeros(self.num_envs, bool)
         mask[idx] = True
         seeds = None if seed is None else [seed if m else None for m in mask]
@@ -277,6 +273,12 @@ class SB3VecEnv(VecEnv):
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return self._frames(list(range(self.num_envs)))
+
+
+def _refuse_reset_mask(options: dict, hint: str) -> None:
+    """ValueError for an element's ``options`` holding ``reset_mask`` (the vector env's)."""
+    if "reset_mask" in options:
+        raise ValueError(f"options: 'reset_mask' is the vector env's, not an element's ({hint})")
 
 
 def check_info_keys(info_keys: Any, valid: Iterable[str]) -> tuple[str, ...]:
