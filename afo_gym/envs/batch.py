@@ -518,7 +518,7 @@ class EpisodeBatch:
                 raise ValueError(f"action must be real numbers, got dtype {a.dtype}")
             a = a.astype(np.float64)
         if a.shape != self._action_shape:
-            raise ValueError(f"actions must have shape {self._action_shape}, got {a.shape}")
+            raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
         if not a.flags.c_contiguous:
             a = np.ascontiguousarray(a)
         act = self._all if active is None else np.ascontiguousarray(active, dtype=bool)
