@@ -54,6 +54,18 @@ def check_number(name: str, value: Any, lo: float | None = None, hi: float | Non
     return v
 
 
+def real_array(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float64 array of real numbers (bool, int or float; not complex, str,
+    object or ragged); else ValueError naming ``name``."""
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of real numbers, got {value!r}") from None
+    if raw.dtype.kind not in "biuf":
+        raise ValueError(f"{name} must be real numbers, got dtype {raw.dtype}")
+    return raw.astype(np.float64)
+
+
 def check_int(name: str, value: Any, lo: int | None = None) -> int:
     """``value`` as an int (Python or numpy integer, not bool) >= ``lo``; else ValueError."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):

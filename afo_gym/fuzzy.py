@@ -61,8 +61,8 @@ class Gaussian:
 
     def __post_init__(self) -> None:
         _finite("center", self.center)
-        if not _finite("width", self.width) > 0:
-            raise ValueError(f"width must be > 0, got {self.width}")
+        if not _finite("width", self.width) > 0 or not np.isfinite(1.0 / self.width):
+            raise ValueError(f"width must be > 0 with a finite reciprocal, got {self.width}")
 
     def __call__(self, eta: np.ndarray) -> np.ndarray:
         return np.exp(-((eta - self.center) ** 2) / self.width)
@@ -126,6 +126,10 @@ class TriangularPartition:
         c = tuple(_finite("centers", v) for v in self.centers)
         if len(c) < 2 or not all(b > a for a, b in zip(c, c[1:], strict=False)):
             raise ValueError("centers must be at least two strictly increasing values")
+        if not all(np.isfinite(1.0 / (b - a)) and np.isfinite(b - a)
+                   for a, b in zip(c, c[1:], strict=False)):
+            raise ValueError(f"centers {c} are too close together or too far apart: each "
+                             "gap and its reciprocal (the triangles' slopes) must be finite")
         object.__setattr__(self, "centers", c)
 
     @classmethod

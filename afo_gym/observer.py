@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 from scipy.linalg import solve_continuous_lyapunov
 
-from afo_gym._checks import check_int_tuple, check_keywords, check_number
+from afo_gym._checks import check_int_tuple, check_keywords, check_number, real_array
 from afo_gym.fuzzy import FuzzyGrid
 
 __all__ = ["KAPPAS", "KAPPA_ALIASES", "KappaVariant", "ObserverConfig", "kappa", "kappa_id",
@@ -333,7 +333,7 @@ class ObserverConfig:
         if not isinstance(self.adaptation, (bool, np.bool_)):
             raise ValueError(f"adaptation must be a bool, got {self.adaptation!r}")
         if self.theta0 is not None:
-            th = np.array(self.theta0, dtype=float)
+            th = real_array("theta0", self.theta0)
             shape = (len(self.orders), self.grid.n_rules)
             if th.shape != shape:
                 raise ValueError(f"theta0 must have shape {shape}, got {th.shape}")

@@ -133,14 +133,14 @@ def render_fps(control_period: float) -> float | int:
     return int(round(fps)) if abs(fps - round(fps)) < 1e-9 * fps else fps
 
 
-def check_options(options: Any, valid: tuple[str, ...]) -> dict:
-    """``options`` of ``reset`` as a dict (None: empty) with keys among ``valid``; else
-    ValueError."""
+def check_options(options: Any, valid: tuple[str, ...] | None = None) -> dict:
+    """``options`` of ``reset`` as a dict (None: empty) with keys among ``valid`` (None: any
+    keys, for an env that passes them on); else ValueError."""
     if options is None:
         return {}
     if not isinstance(options, dict):
         raise ValueError(f"options must be a dict or None, got {options!r}")
-    bad = sorted(map(repr, set(options) - set(valid)))
+    bad = [] if valid is None else sorted(map(repr, set(options) - set(valid)))
     if bad:
         raise ValueError(f"options: unknown key(s) {', '.join(bad)}; valid: {list(valid)}")
     return options

@@ -73,6 +73,8 @@ INFO_LIMIT = 1e300
 #: penalties, the control period (s); the observer's settings: :class:`DesignSettings`.
 MAX_FORCE, MAX_NOISE_STD, MAX_INIT_STATE_STD, MAX_WEIGHT = 1e7, 1e3, 100.0, 1e6
 MAX_CONTROL_PERIOD = 1.0
+#: The shortest control period (s) of an env or a wrapper (shorter: a ValueError).
+MIN_CONTROL_PERIOD = 1e-6
 
 _S = TypeVar("_S")
 
@@ -99,7 +101,7 @@ class EnvSettings(DesignSettings):
     The observer's design settings default to None: the plant's own design (the paper's),
     defined in one place, the plant's ``default_observer``.  Each env's settings subclass
     this, override the defaults that differ and add its own.  Ranges: ``control_period``
-    in (0, 1] s, ``max_force`` in (0, 1e7], ``noise_std`` in [0, 1e3],
+    in [1e-6, 1] s, ``max_force`` in (0, 1e7], ``noise_std`` in [0, 1e3],
     ``init_state_std`` in [0, 100], ``termination_penalty`` in [0, 1e6], the observer's
     ``k``, ``mu``, ``k_o``, ``eps0``, ``p``, ``c1``, ``c2``, ``sigma`` in [1e-12, 1e9] (a
     smaller ε₀, μ or k_o would underflow inside the corrective term's solve; k > 1).
@@ -126,7 +128,8 @@ class EnvSettings(DesignSettings):
             object.__setattr__(self, "horizon", check_int("horizon", self.horizon, 1))
         if self.method is not None:
             check_choice("method", self.method, tuple(METHODS))
-        period = check_number("control_period", self.control_period, 0.0, MAX_CONTROL_PERIOD)
+        period = check_number("control_period", self.control_period, MIN_CONTROL_PERIOD,
+                              MAX_CONTROL_PERIOD, strict=False)
         if self.dt is not None:
             dt = check_number("dt", self.dt, 0.0, period)
             if abs(period / dt - round(period / dt)) > 1e-9:
@@ -238,7 +241,9 @@ SCALE_RANGE = (0.1, 10.0)
 def scale_range(name: str, value: Any) -> tuple[float, float]:
     """A plant-mismatch factor given as a number or a (lo, hi) range in [0.1, 10],
     validated."""
-    pair = tuple(value) if isinstance(value, (tuple, list, np.ndarray)) else (value, value)
+    sequence = isinstance(value, (tuple, list)) or (isinstance(value, np.ndarray)
+                                                    and value.ndim > 0)
+    pair = tuple(value) if sequence else (value, value)
     if len(pair) != 2:
         raise ValueError(f"{name} must be a number or (lo, hi), got {value!r}")
     lo, hi = (check_number(name, v, SCALE_RANGE[0], SCALE_RANGE[1], strict=False)

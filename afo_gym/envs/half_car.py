@@ -316,7 +316,7 @@ class HalfCarEnv(AFOEnv):
     penalty again.
 
     ## Arguments
-    ``observe``, ``control_period`` (in (0, 1] s), ``dt``, ``method`` ("rk4"/"euler"/
+    ``observe``, ``control_period`` (in [1e-6, 1] s), ``dt``, ``method`` ("rk4"/"euler"/
     "imex"), ``max_force`` (in (0, 1e7] N), ``paper_episode``, ``road``,
     ``road_amplitude``, ``road_class``, ``speed``, ``noise_std`` (m, rad, in [0, 1e3];
     drawn every dt), ``sprung_mass_scale``, ``init_state_std``; observer: ``kappa`` (id

@@ -42,6 +42,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 from afo_gym._checks import check_int
+from afo_gym.envs.base import check_options
 from afo_gym.envs.vector import PER_ELEMENT_ATTRS, AFOVectorEnv, _same
 
 #: Per-step ``info`` entries copied into SB3's per-env info dicts by default.
@@ -229,13 +230,12 @@ class SB3VecEnv(VecEnv):
         each, as a single env's (every element gets the same ``seed``, as in SB3)."""
         if len(set(idx)) != len(idx):
             raise ValueError(f"env_method('reset'): indices must not repeat, got {idx}")
-        if options is not None and not isinstance(options, dict):
-            raise ValueError(f"options must be a dict or None, got {options!r}")
-        _refuse_reset_mask(options or {}, "give indices")
+        options = check_options(options)
+        _refuse_reset_mask(options, "give indices")
         mask = np.zeros(self.num_envs, bool)
         mask[idx] = True
         seeds = None if seed is None else [seed if m else None for m in mask]
-        obs, info = self.venv.reset(seed=seeds, options={**(options or {}), "reset_mask": mask})
+        obs, info = self.venv.reset(seed=seeds, options={**options, "reset_mask": mask})
         self._started |= mask
         self._returns[mask] = 0.0
         self._lengths[mask] = 0

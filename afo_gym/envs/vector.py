@@ -293,23 +293,31 @@ class AFOVectorEnv(TaskAccess, VectorEnv):
 
     def set_shared_attr(self, name: str, value: Any) -> None:
         """Set an attribute the elements share, checked as the constructor checks it:
-        ``autoreset_mode`` (a mode or its name), ``render_mode``; ``max_episode_steps`` is
-        fixed when the env is made (its episodes are planned for it: another value raises)."""
+        ``autoreset_mode`` (a mode or its name), ``render_mode``; those of
+        :data:`FIXED_ATTRS` are fixed when the env is made (the batch, its spaces and its
+        episodes are built for them): another value raises."""
         if name == "autoreset_mode":
             value = autoreset_mode_of(value)
             self.metadata = {**self.metadata, "autoreset_mode": value}
         elif name == "render_mode" and value not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or one of "
                              f"{self.metadata['render_modes']}, got {value!r}")
-        elif name == "max_episode_steps" and value != self.max_episode_steps:
-            raise ValueError(f"max_episode_steps is fixed when the env is made (its episodes "
-                             f"are planned for {self.max_episode_steps}); make a new env")
+        elif name in FIXED_ATTRS and not _same(value, getattr(self, name)):
+            raise ValueError(f"{name} is fixed when the env is made (the batch, its spaces and "
+                             f"its episodes are built for {getattr(self, name)!r}); make a new "
+                             f"env")
         setattr(self, name, value)
 
     def close_extras(self, **kwargs: Any) -> None:
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+
+
+#: What ``set_attr`` may not change (the constructor's arguments and what is built from them).
+FIXED_ATTRS = ("num_envs", "max_episode_steps", "settings", "env_cls", "task",
+               "single_observation_space", "single_action_space", "observation_space",
+               "action_space")
 
 
 def _same(a: Any, b: Any) -> bool:

@@ -30,8 +30,8 @@ import numpy as np
 from numba.extending import overload
 
 from afo_gym import plugins
-from afo_gym._checks import as_batch, check_int, check_int_tuple, check_kernel
-from afo_gym.observer import chain_starts
+from afo_gym._checks import as_batch, check_int, check_int_tuple, check_kernel, real_array
+from afo_gym.observer import ObserverConfig, chain_starts
 
 __all__ = ["PlantSpec", "register_plant", "plant_spec", "PLANTS", "plant_rhs", "plant_f"]
 
@@ -111,7 +111,7 @@ class PlantSpec:
             params = self.params_cls()
         if not isinstance(params, self.params_cls):
             raise ValueError(f"params must be a {self.params_cls.__name__}, got {params!r}")
-        return np.asarray(params.to_array(), dtype=float)
+        return real_array(f"{self.params_cls.__name__}.to_array()", params.to_array())
 
     @cached_property
     def n_params(self) -> int:
@@ -146,11 +146,15 @@ class PlantSpec:
                                      f"{self.params_cls.__name__}: {e}") from None
         return batch
 
-    def observer(self, **overrides: Any) -> Any:
+    def observer(self, **overrides: Any) -> ObserverConfig:
         """The plant's default observer design with ``overrides`` applied."""
         if self.default_observer is None:
             raise ValueError(f"plant {self.name!r} has no default observer; give one")
-        return self.default_observer(**overrides)
+        config = self.default_observer(**overrides)
+        if not isinstance(config, ObserverConfig):
+            raise ValueError(f"plant {self.name!r}: default_observer must return an "
+                             f"ObserverConfig, got {config!r}")
+        return config
 
 
 #: Every registered plant by name.

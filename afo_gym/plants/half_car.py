@@ -125,7 +125,13 @@ def observer_grid(ranges: tuple[tuple[float, float], ...] = OBSERVER_RANGES,
     paper's m = 3)."""
     if len(ranges) != N_STATES:
         raise ValueError(f"ranges must give {N_STATES} (lo, hi) pairs, got {len(ranges)}")
-    return FuzzyGrid(tuple(TriangularPartition.uniform(lo, hi, m) for lo, hi in ranges))
+    parts = []
+    for i, (lo, hi) in enumerate(ranges):
+        try:
+            parts.append(TriangularPartition.uniform(lo, hi, m))
+        except ValueError as err:
+            raise ValueError(f"ranges[{i}] = ({lo}, {hi}): {err}") from None
+    return FuzzyGrid(tuple(parts))
 
 
 def default_observer(ranges: tuple[tuple[float, float], ...] = OBSERVER_RANGES, m: int = 3,

@@ -29,7 +29,7 @@ from numba import njit
 from afo_gym._checks import check_number
 from afo_gym.bundle import Bundle, bundle
 from afo_gym.control import Controller
-from afo_gym.envs.batch import resolve_step
+from afo_gym.envs.batch import MIN_CONTROL_PERIOD, resolve_step
 from afo_gym.integrators import METHODS
 from afo_gym.observer import ObserverConfig
 from afo_gym.sim import Simulator, Status, _advance_parallel, _advance_range
@@ -55,7 +55,7 @@ def control_steps(observer: ObserverConfig, method: str, period: float,
     given ``dt`` must divide the period.  At most :data:`~afo_gym.envs.batch.MAX_SUBSTEPS`
     steps, as in the envs (:func:`~afo_gym.envs.batch.resolve_step`; beyond, a ValueError
     says what to change)."""
-    period = check_number("control_period", period, 0.0)
+    period = check_number("control_period", period, MIN_CONTROL_PERIOD, strict=False)
     if method not in METHODS:
         raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
     if dt is not None:

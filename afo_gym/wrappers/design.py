@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from afo_gym._checks import UnexpectedKeywordError, check_keywords, check_number
-from afo_gym.envs.batch import MAX_BATCH_BYTES, observer_bytes
+from afo_gym._checks import UnexpectedKeywordError, check_keywords, check_number, real_array
+from afo_gym.envs.batch import MAX_BATCH_BYTES, MIN_CONTROL_PERIOD, observer_bytes
 from afo_gym.fuzzy import FuzzyGrid, TriangularPartition
 from afo_gym.integrators import METHODS
 from afo_gym.observer import DesignSettings, ObserverConfig, chain_starts
@@ -35,6 +35,8 @@ __all__ = ["Angle", "Front", "ObserverSettings", "UnexpectedKeywordError",
 
 #: The agent's view of x̂ by name (or a function): x̂ itself, or x̂ in the wrapped layout.
 OBSERVATIONS = ("estimate", "wrapped")
+#: The largest ``divergence_bound`` of a wrapper: the agent's float32 view must hold it.
+MAX_DIVERGENCE_BOUND = 1e38
 
 
 @dataclass(frozen=True)
@@ -165,7 +167,9 @@ class ObserverSettings(DesignSettings):
         if self.observation_space is not None and not callable(self.observation):
             raise ValueError("observation_space is only for an observation function")
         if self.control_period is not None:
-            check_number("control_period", self.control_period, 0.0)
+            check_number("control_period", self.control_period, MIN_CONTROL_PERIOD, strict=False)
+        if self.divergence_bound is not None:  # (the agent's float32 view holds it)
+            check_number("divergence_bound", self.divergence_bound, 0.0, MAX_DIVERGENCE_BOUND)
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {list(METHODS)}, got {self.method!r}")
         super().__post_init__()
@@ -328,10 +332,11 @@ class Front:
 
     @staticmethod
     def _checked(name: str, value: Any, n: int, width: int | None) -> np.ndarray:
-        """``value`` as a finite (n, width) C float64 array; else ValueError naming ``name``."""
-        out = np.ascontiguousarray(value, dtype=np.float64)
-        if out.ndim != 2 or out.shape[0] != n or (width is not None and out.shape[1] != width):
-            want = f"({n}, {width})" if width is not None else f"({n}, p)"
+        """``value`` as a finite (n, width) C float64 array (width None: at least one column) of
+        real numbers; else ValueError naming ``name``."""
+        out = np.ascontiguousarray(real_array(f"{name}'s result", value))
+        if out.ndim != 2 or out.shape[0] != n or out.shape[1] != (width or max(out.shape[1], 1)):
+            want = f"({n}, {width})" if width is not None else f"({n}, p) with p >= 1"
             raise ValueError(f"{name} must return an array of shape {want}, got {out.shape}")
         if not np.isfinite(out).all():
             raise ValueError(f"{name} returned a non-finite value: {out}")

@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 from afo_gym._checks import check_number
+from afo_gym.envs.batch import MIN_CONTROL_PERIOD
 from afo_gym.observer import chain_starts
 from afo_gym.wrappers.core import _continued, _item
 from afo_gym.wrappers.design import Angle, _box, _entries, _orders, _table
@@ -53,7 +54,13 @@ class FiniteDifference(gym.Wrapper, gym.utils.RecordConstructorArgs):
             getattr(env.unwrapped, "dt", None)
         if period is None:
             raise ValueError("control_period: the wrapped env has no dt attribute; give it")
-        self.control_period = check_number("control_period", period, 0.0)
+        self.control_period = check_number("control_period", period, MIN_CONTROL_PERIOD,
+                                           strict=False)
+        lag = max(self._orders) - 1
+        with np.errstate(over="ignore"):
+            if not np.isfinite(np.float64(self.control_period) ** -lag):
+                raise ValueError(f"control_period ({self.control_period:g} s) is too short for "
+                                 f"derivatives of order {lag}: 1/control_period^{lag} overflows")
         self._items, self._states = _table(measured), _table(entries)
         self._history = np.zeros((max(self._orders), len(measured)))  # y_k, y_{k-1}, …
         self._truth = np.zeros(len(entries))

@@ -10,8 +10,9 @@ one :class:`~afo_gym.wrappers.AdaptiveFuzzyObserverVector` over a ``SyncVectorEn
 
 The agent sees the estimate in the stock env's own observation layout, so an agent, its
 hyperparameters and the true-state baseline carry over unchanged.  Actions are normalised to
-[-1, 1] (``RescaleAction``).  The gains k were chosen by the RMS velocity error under
-exploratory actions (docs/wrapped.md).
+[-1, 1] (``RescaleAction``); an out-of-range action is clipped, as in the native envs (by the
+stock env, or by the task: :data:`CLIPPED`).  The gains k were chosen by the RMS velocity
+error under exploratory actions (docs/wrapped.md).
 """
 
 from __future__ import annotations
@@ -32,13 +33,19 @@ from afo_gym.wrappers.design import Angle
 from afo_gym.wrappers.single import AdaptiveFuzzyObserver
 from afo_gym.wrappers.vector import AdaptiveFuzzyObserverVector
 
-__all__ = ["DESIGNS", "STEP_INFO", "STOCK", "TASKS", "StepInfoAtReset", "inverted_pendulum",
-           "mountain_car", "pendulum", "register", "stock_env", "vector"]
+__all__ = ["CLIPPED", "DESIGNS", "STEP_INFO", "STOCK", "TASKS", "ClipToSpace", "StepInfoAtReset",
+           "inverted_pendulum", "mountain_car", "pendulum", "register", "stock_env", "vector"]
 
 #: The stock env under each task.
 STOCK = {"AFO-Pendulum-v0": "Pendulum-v1",
          "AFO-MountainCarContinuous-v0": "MountainCarContinuous-v0",
          "AFO-InvertedPendulum-v0": "InvertedPendulum-v5"}
+
+#: The tasks whose stock env does not clip an out-of-range action everywhere, so the task
+#: clips it (:class:`ClipToSpace`), as the native envs do: MountainCarContinuous-v0 clips the
+#: force but charges the raw action (and overflows at |a| ≳ 1e154).  Pendulum-v1 clips the
+#: torque, and MuJoCo the InvertedPendulum-v5 control.
+CLIPPED = frozenset({"AFO-MountainCarContinuous-v0"})
 
 #: Each task's observer settings (keywords of AdaptiveFuzzyObserver).
 DESIGNS: dict[str, dict[str, Any]] = {
@@ -81,20 +88,27 @@ class StepInfoAtReset(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+class ClipToSpace(gym.ActionWrapper):
+    """Actions clipped to the action space, which stays the same (Gymnasium's
+    ``ClipAction`` widens it to ±inf)."""
+
+    def action(self, action: Any) -> Any:
+        return np.clip(action, self.action_space.low, self.action_space.high)
+
+
 def stock_env(env_id: str, render_mode: str | None = None,
               env_kwargs: dict[str, Any] | None = None) -> gym.Env:
     """The stock env under ``env_id`` (bare: the task adds the time limit), actions
-    normalised to [-1, 1], its step-only ``info`` entries given at a reset too
-    (:data:`STEP_INFO`)."""
+    normalised to [-1, 1] and, for the tasks of :data:`CLIPPED`, clipped to it, its
+    step-only ``info`` entries given at a reset too (:data:`STEP_INFO`)."""
     if env_kwargs is not None and not isinstance(env_kwargs, dict):
         raise ValueError(f"env_kwargs must be a dict, got {env_kwargs!r}")
     env = gym.make(STOCK[env_id], render_mode=render_mode, **(env_kwargs or {})).unwrapped
     if env_id in STEP_INFO:
         env = StepInfoAtReset(env, STEP_INFO[env_id])
-    space = env.action_space
-    if np.all(space.low == -1) and np.all(space.high == 1):
-        return env
-    return RescaleAction(env, np.float32(-1.0), np.float32(1.0))
+    if not (np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)):
+        env = RescaleAction(env, np.float32(-1.0), np.float32(1.0))
+    return ClipToSpace(env) if env_id in CLIPPED else env
 
 
 def _task(env_id: str, render_mode: str | None, env_kwargs: dict[str, Any] | None,
@@ -114,7 +128,7 @@ def pendulum(render_mode: str | None = None, env_kwargs: dict[str, Any] | None =
     model on η̂ = [θ̂, θ̂̇, u] (5 × 3 × 3 triangles, 8 active rules).
 
     ## Action Space
-    Box(-1, 1, (1,)): the torque is 2·a N·m.
+    Box(-1, 1, (1,)): the torque is 2·a N·m (an out-of-range a is clipped).
 
     ## Observation Space
     Box([-1, -1, -8], [1, 1, 8]): [cos θ̂, sin θ̂, θ̂̇], the stock layout filled with estimates.
@@ -145,7 +159,7 @@ def mountain_car(render_mode: str | None = None, env_kwargs: dict[str, Any] | No
     triangles on the stock observation bounds).
 
     ## Action Space
-    Box(-1, 1, (1,)): the stock env's.
+    Box(-1, 1, (1,)): the stock env's (an out-of-range a is clipped).
 
     ## Observation Space
     Box([-1.2, -0.07], [0.6, 0.07]): [p̂, v̂].
@@ -173,7 +187,7 @@ def inverted_pendulum(render_mode: str | None = None, env_kwargs: dict[str, Any]
     (3⁵ = 243 triangles, 32 active).  Needs ``pip install afo-gym[mujoco]``.
 
     ## Action Space
-    Box(-1, 1, (1,)): the cart force is 3·a.
+    Box(-1, 1, (1,)): the cart force is 3·a (an out-of-range a is clipped).
 
     ## Observation Space
     Box(-1e6, 1e6, (4,)): [x̂, θ̂, ẋ̂, θ̂̇], the stock layout filled with estimates (the stock

@@ -8,6 +8,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
+from afo_gym.envs.base import check_options
 from afo_gym.envs.batch import check_actions
 from afo_gym.envs.vector import autoreset_mode_of
 from afo_gym.wrappers.design import Front, settings_from_kwargs
@@ -70,7 +71,7 @@ class AdaptiveFuzzyObserverVector(VectorWrapper):
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict | None = None) -> tuple[np.ndarray, dict]:
-        mask = None if options is None else options.get("reset_mask")
+        mask = check_options(options).get("reset_mask")
         obs, info = self.env.reset(seed=seed, options=None if options is None else
                                    dict(options))  # a vector env may pop its reset_mask
         agent, table = self.front.reset(self.front.observations(obs), mask)
