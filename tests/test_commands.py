@@ -14,6 +14,7 @@ import sys
 import sysconfig
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import afo_gym
@@ -93,6 +94,67 @@ def test_train_and_evaluate_refuse_bad_arguments_before_writing_anything(tmp_pat
     assert not out.exists()  # no settings.json of a run that never started
     with pytest.raises(SystemExit, match=r"^afo-gym evaluate: --model .*holds no model\.zip"):
         cli.main(["evaluate", "--model", str(tmp_path / "none"), "--out", str(out)])
+
+
+#: Values that hung, crashed after --out was made, wrote NaN or silently meant the default:
+#: (command, arguments, the flag that the refusal names).
+BAD_VALUES = [
+    ("bench-envs", ["--seconds", "nan"], "--seconds"),
+    ("bench-envs", ["--seconds", "inf"], "--seconds"),
+    ("benchmark", ["--scenarios", ""], "--scenarios"),
+    ("benchmark", ["--observers", ""], "--observers"),
+    ("benchmark", ["--max-episode-steps", "0"], "--max-episode-steps"),
+    ("benchmark", ["--env-kwargs", '{"bogus": 1}'], "--env-kwargs"),
+    ("benchmark", ["--models", "/nonexistent"], "--models"),
+    ("evaluate", ["--model", "/nonexistent", "--max-episode-steps", "0"],
+     "--max-episode-steps"),
+    ("evaluate", ["--model", "/nonexistent", "--scenarios", ""], "--scenarios"),
+    ("train", ["--checkpoint-freq", "0"], "--checkpoint-freq"),
+    ("train", ["--checkpoint-freq", "-1"], "--checkpoint-freq"),
+    ("train", ["--eval-freq", "0"], "--eval-freq"),
+    ("train", ["--eval-episodes", "0"], "--eval-episodes"),
+    ("train", ["--seed", "-1"], "--seed"),
+    ("train", ["--seeds", "0,-1"], "--seeds"),
+    ("wrapped", ["train", "--eval-episodes", "0"], "--eval-episodes"),
+    ("wrapped", ["train", "--steps", "0"], "--steps"),
+    ("wrapped", ["train", "--seeds", "-1"], "--seeds"),
+    ("wrapped", ["bench", "--rounds", "0"], "--rounds"),
+    ("wrapped", ["bench", "--bench-steps", "0"], "--bench-steps"),
+    ("wrapped", ["bench", "--bench-steps", "-1"], "--bench-steps"),
+    ("tune", ["--seed", "-1"], "--seed"),
+    ("tune", ["--kappas", ""], "--kappas"),
+    ("soak", ["--envs", ""], "--envs"),
+    ("bench-imex", ["--kappas", ""], "--kappas"),
+]
+
+
+def refusal(argv: list[str], capsys) -> str:
+    """The error line of ``afo-gym ARGV``, which must exit with status 2 (the usage line above
+    it names every flag, so only this line shows which one was refused)."""
+    with pytest.raises(SystemExit) as done:
+        cli.main(argv)
+    assert done.value.code == 2
+    return capsys.readouterr().err.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("command, argv, flag", BAD_VALUES)
+def test_bad_values_are_refused_by_name_before_any_output(command, argv, flag, tmp_path,
+                                                          capsys):
+    out = tmp_path / "out"
+    error = refusal([command, *argv, "--out", str(out), "--no-progress"], capsys)
+    assert error.startswith(f"afo-gym {command}: error:") and flag in error
+    assert not out.exists()
+
+
+def test_learning_curves_refuses_a_baseline_that_is_not_finite(tmp_path, capsys):
+    run_dir, out = tmp_path / "run", tmp_path / "out"
+    run_dir.mkdir()
+    np.savez(run_dir / "evaluations.npz", timesteps=[0, 1], results=[[0.0], [1.0]])
+    for value in ("nan", "inf"):
+        error = refusal(["learning-curves", str(run_dir), "--baseline", value, "--out",
+                         str(out)], capsys)
+        assert "--baseline" in error
+    assert not out.exists()
 
 
 def test_sb3_commands_name_the_missing_extra(monkeypatch):

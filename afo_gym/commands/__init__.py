@@ -12,10 +12,11 @@ imports them.
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from types import ModuleType
 
-__all__ = ["command_parser", "load_sb3"]
+__all__ = ["command_parser", "load_sb3", "positive_float", "positive_int", "seed", "seed_list"]
 
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -47,6 +48,44 @@ def command_parser(module: str, doc: str | None, progress: bool = True
     if progress:
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
+
+
+def positive_int(value: str) -> int:
+    """An argparse ``type``: an integer >= 1 (a count, a length, a period in steps)."""
+    number = int(value)
+    if number < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value!r}")
+    return number
+
+
+def positive_float(value: str) -> float:
+    """An argparse ``type``: a finite number > 0 (``nan`` and ``inf`` are refused)."""
+    number = float(value)
+    if not (math.isfinite(number) and number > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {value!r}")
+    return number
+
+
+def seed(value: str) -> int:
+    """An argparse ``type``: a seed, an integer in [0, 2**32) (what NumPy, Gymnasium and
+    Stable-Baselines3 take)."""
+    number = int(value)
+    if not 0 <= number < 2**32:
+        raise argparse.ArgumentTypeError(f"a seed must be in [0, 2**32), got {value!r}")
+    return number
+
+
+def seed_list(value: str) -> tuple[int, ...]:
+    """An argparse ``type``: comma-separated seeds (``0,1,2``), at least one, repeats
+    dropped."""
+    try:
+        seeds = tuple(dict.fromkeys(seed(v) for v in value.split(",") if v.strip()))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds must be comma-separated integers, got "
+                                         f"{value!r}") from None
+    if not seeds:
+        raise argparse.ArgumentTypeError("seeds: give at least one")
+    return seeds
 
 
 def load_sb3(command: str) -> ModuleType:

@@ -33,7 +33,7 @@ from numba import njit, prange
 from tqdm import tqdm
 
 import afo_gym  # noqa: F401
-from afo_gym.commands import command_parser
+from afo_gym.commands import command_parser, positive_float, positive_int
 
 #: Figure → (what it compares, target ratio).
 TARGETS = {
@@ -212,9 +212,9 @@ def verdict(res: dict, key: str) -> str:
 
 def parser() -> argparse.ArgumentParser:
     p = command_parser(__name__, __doc__)
-    p.add_argument("--seconds", type=float, default=0.3,
+    p.add_argument("--seconds", type=positive_float, default=0.3,
                    help="measuring time per figure and round")
-    p.add_argument("--rounds", type=int, default=15,
+    p.add_argument("--rounds", type=positive_int, default=15,
                    help="interleaved rounds; each figure is the median over them")
     p.add_argument("--ppo", action="store_true",
                    help="also time SB3 PPO learning on AFO-HalfCar-v0 against Pendulum-v1 "
@@ -223,10 +223,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    p = parser()
-    args = p.parse_args(argv)
-    if args.seconds <= 0 or args.rounds < 1:
-        p.error("--seconds must be > 0 and --rounds >= 1")
+    args = parser().parse_args(argv)
     # Each figure is measured right after the one it is compared with (the same slow or
     # fast spell of a shared machine hits both), and every ratio is the median of the
     # per-round ratios.

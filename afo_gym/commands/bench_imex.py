@@ -175,6 +175,8 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     p = parser()
     args = p.parse_args(argv)
+    if not args.kappas:
+        p.error("--kappas: give at least one κ id")
     bad = [k for k in args.kappas if k not in KAPPAS] + \
         [s for s in args.scenarios if s not in SCENARIOS]
     if bad or args.seeds < 1:

@@ -37,11 +37,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
 from afo_gym import __version__
-from afo_gym.commands import command_parser, load_sb3
+from afo_gym.commands import command_parser, load_sb3, positive_int
 from afo_gym.commands.tune import BACKENDS, ray_session
 from afo_gym.observer import KAPPAS
 from agents.harness import (
@@ -482,6 +483,8 @@ def plot_traces(traces: dict[tuple[str, str], np.ndarray], scenario: str, path: 
 
 def _choices(value: str, valid: list[str], what: str) -> list[str]:
     names = [v for v in value.split(",") if v]
+    if not names:
+        raise argparse.ArgumentTypeError(f"give at least one {what}; valid: {valid}")
     bad = [v for v in names if v not in valid]
     if bad:
         raise argparse.ArgumentTypeError(f"unknown {what} {bad}; valid: {valid}")
@@ -503,7 +506,7 @@ def parser() -> argparse.ArgumentParser:
                         f"{DEFAULT_OBSERVER} always runs: the true-state rows need it)")
     p.add_argument("--models", type=lambda v: [m for m in v.split(",") if m], default=[],
                    help="comma-separated SB3 model folders (written by afo-gym train)")
-    p.add_argument("--max-episode-steps", type=int, default=None,
+    p.add_argument("--max-episode-steps", type=positive_int, default=None,
                    help="cut every episode after this many steps (default: the env's length)")
     p.add_argument("--env-kwargs", type=json.loads, default={},
                    help="JSON dict of env keyword arguments for every row (e.g. a finer dt)")
@@ -531,6 +534,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--address needs --backend ray")
     if not isinstance(args.env_kwargs, dict):
         p.error("--env-kwargs must be a JSON object")
+    try:  # the env's own checks of its settings, before anything is written
+        gym.make(ENV_ID, **args.env_kwargs).close()
+    except (gym.error.Error, TypeError, ValueError) as e:
+        p.error(f"--env-kwargs {json.dumps(args.env_kwargs)}: {e}")
+    for model_dir in args.models:  # loaded here once: a bad folder fails before --out is made
+        try:
+            env_id = _policy(str(Path(model_dir))).settings.get("env", ENV_ID)
+        except (OSError, ValueError) as e:
+            p.error(f"--models {model_dir}: {e}")
+        if env_id != ENV_ID:
+            p.error(f"--models {model_dir}: trained on {env_id}, not {ENV_ID}")
     if DEFAULT_OBSERVER not in args.observers:  # the true-state reference runs with it
         args.observers = [DEFAULT_OBSERVER, *args.observers]
     return args

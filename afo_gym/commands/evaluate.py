@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from afo_gym.commands import command_parser, load_sb3
+from afo_gym.commands import command_parser, load_sb3, positive_int
 from agents.harness import (
     SCENARIOS,
     ControllerFactory,
@@ -55,7 +55,7 @@ def parser() -> argparse.ArgumentParser:
                    help=f"comma-separated subset of {list(SCENARIOS)} (default: the model's "
                         "own env_kwargs)")
     p.add_argument("--seeds", type=int, default=3, help="episodes per row: seeds 0..N-1")
-    p.add_argument("--max-episode-steps", type=int, default=None,
+    p.add_argument("--max-episode-steps", type=positive_int, default=None,
                    help="cut every episode after this many steps (default: the env's length)")
     return p
 
@@ -63,6 +63,8 @@ def parser() -> argparse.ArgumentParser:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = parser()
     args = p.parse_args(argv)
+    if args.scenarios == []:
+        p.error("--scenarios: give at least one (or leave it out: the model's own env_kwargs)")
     bad = [s for s in args.scenarios or [] if s not in SCENARIOS]
     if bad:
         p.error(f"unknown scenario(s) {bad}; valid: {list(SCENARIOS)}")

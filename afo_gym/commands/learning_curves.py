@@ -10,6 +10,7 @@ Plots each run's EvalCallback mean return (± one standard deviation over its ep
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import matplotlib
@@ -33,6 +34,8 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> Path:
     p = parser()
     args = p.parse_args(argv)
+    if args.baseline is not None and not math.isfinite(args.baseline):
+        p.error(f"--baseline must be a finite number, got {args.baseline}")
     missing = [str(run / "evaluations.npz") for run in args.runs
                if not (run / "evaluations.npz").exists()]
     if missing:

@@ -156,6 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     if steps < 1 or args.num_envs < 1 or args.check_every < 1:
         parser().error("--steps, --num-envs and --check-every must be >= 1")
     envs = [e.strip() for e in args.envs.split(",") if e.strip()]
+    if not envs:
+        parser().error("--envs: give at least one env id")
     for env_id in envs:
         if env_id not in gym.registry:
             parser().error(f"unknown env id {env_id!r}")

@@ -26,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
-from afo_gym.commands import command_parser, load_sb3
+from afo_gym.commands import command_parser, load_sb3, positive_int, seed, seed_list
 from afo_gym.commands.tune import BACKENDS, ray_session
 
 #: The algorithms of :data:`agents.sb3.ALGOS` (named here so that ``--help`` needs no SB3).
@@ -41,9 +41,9 @@ def parser() -> argparse.ArgumentParser:
                    help="environment steps to train for (all envs together)")
     p.add_argument("--n-envs", type=int, default=16,
                    help="elements of the native vector env stepped together")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed, default=0,
                    help="seed of the policy and the training envs (evaluation: seed + 10000)")
-    p.add_argument("--seeds", type=_seed_list, default=None,
+    p.add_argument("--seeds", type=seed_list, default=None,
                    help="comma-separated seeds (e.g. 0,1,2), one run each, into OUT/seed_<s> "
                         "(overrides --seed)")
     p.add_argument("--backend", choices=BACKENDS, default="process",
@@ -64,10 +64,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--algo-kwargs", type=json.loads, default={},
                    help="JSON dict of algorithm keyword arguments, over the defaults of "
                         "default_algo_kwargs() (in this module)")
-    p.add_argument("--eval-freq", type=int, default=20_000,
+    p.add_argument("--eval-freq", type=positive_int, default=20_000,
                    help="evaluate every this many total env steps")
-    p.add_argument("--eval-episodes", type=int, default=8, help="episodes per evaluation")
-    p.add_argument("--checkpoint-freq", type=int, default=100_000,
+    p.add_argument("--eval-episodes", type=positive_int, default=8,
+                   help="episodes per evaluation")
+    p.add_argument("--checkpoint-freq", type=positive_int, default=100_000,
                    help="save a checkpoint every this many total env steps")
     p.add_argument("--resume", type=Path, default=None, metavar="DIR",
                    help="continue the run saved in this folder (model + normalisation)")
@@ -94,17 +95,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     except (gym.error.Error, TypeError, ValueError) as e:
         p.error(f"--env {args.env} --env-kwargs {json.dumps(args.env_kwargs)}: {e}")
     return args
-
-
-def _seed_list(value: str) -> tuple[int, ...]:
-    try:
-        seeds = tuple(dict.fromkeys(int(v) for v in value.split(",") if v.strip()))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seeds must be comma-separated integers, got "
-                                         f"{value!r}") from None
-    if not seeds:
-        raise argparse.ArgumentTypeError("seeds: give at least one")
-    return seeds
 
 
 def default_algo_kwargs(algo: str, n_envs: int) -> dict:
@@ -145,11 +135,11 @@ def main(argv: list[str] | None = None) -> Path:
     args = parse_args(argv)
     if args.seeds is None:
         return train(args)
-    runs = [argparse.Namespace(**{**vars(args), "seed": seed, "seeds": None,
-                                  "out": args.out / f"seed_{seed}",
+    runs = [argparse.Namespace(**{**vars(args), "seed": s, "seeds": None,
+                                  "out": args.out / f"seed_{s}",
                                   "no_progress": args.no_progress or args.workers > 1
                                   or args.backend == "ray"})
-            for seed in args.seeds]
+            for s in args.seeds]
     bar = tqdm(total=len(runs), desc="train seeds", unit="run", disable=args.no_progress)
     if args.backend == "ray":
         with ray_session("train", args.address, args.workers) as ray:

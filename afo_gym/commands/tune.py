@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from afo_gym.commands import command_parser
+from afo_gym.commands import command_parser, seed
 from afo_gym.observer import KAPPAS, kappa_id
 from afo_gym.paper import simulate_example1
 from afo_gym.plants import half_car, mass_spring_damper
@@ -451,9 +451,12 @@ def _report(problem: Problem, best: dict[str, Any], design: dict[str, Any],
 
 def _kappas(value: str) -> tuple[str, ...]:
     try:
-        return tuple(dict.fromkeys(kappa_id(v) for v in value.split(",") if v))
+        kappas = tuple(dict.fromkeys(kappa_id(v) for v in value.split(",") if v))
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
+    if not kappas:
+        raise argparse.ArgumentTypeError("give at least one corrective term")
+    return kappas
 
 
 def parser() -> argparse.ArgumentParser:
@@ -473,7 +476,7 @@ def parser() -> argparse.ArgumentParser:
                    help="keep the membership universes (search the constants only); Example "
                         "1's design then has no membership_scale, which AFO-MassSpringDamper-v0 "
                         "does not take")
-    p.add_argument("--seed", type=int, default=0, help="seed of the TPE sampler")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the TPE sampler")
     p.add_argument("--concurrency", type=int, default=2, help="trials run at the same time")
     p.add_argument("--cpus", type=int, default=2,
                    help="CPUs of the local Ray started without --address (one per trial)")

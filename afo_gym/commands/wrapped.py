@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
-from afo_gym.commands import command_parser, load_sb3
+from afo_gym.commands import command_parser, load_sb3, positive_int, seed_list
 from afo_gym.observer import chain_starts
 from afo_gym.wrappers import tasks
 from afo_gym.wrappers.finite_difference import FiniteDifference
@@ -291,15 +291,16 @@ def parser() -> argparse.ArgumentParser:
                         "is installed)")
     p.add_argument("--variants", type=lambda v: _names(v, VARIANTS, "variant"),
                    default=list(VARIANTS), help="comma-separated, from " + ", ".join(VARIANTS))
-    p.add_argument("--seeds", type=lambda v: [int(s) for s in v.split(",")], default=[0, 1, 2],
+    p.add_argument("--seeds", type=seed_list, default=(0, 1, 2),
                    help="comma-separated training seeds")
-    p.add_argument("--steps", type=int, default=None,
+    p.add_argument("--steps", type=positive_int, default=None,
                    help="training steps per run (default: each task's budget, BUDGETS)")
-    p.add_argument("--eval-episodes", type=int, default=10,
+    p.add_argument("--eval-episodes", type=positive_int, default=10,
                    help="evaluation episodes per run (test seeds 10000, 10001, …)")
     p.add_argument("--force", action="store_true", help="rerun runs that are finished")
-    p.add_argument("--rounds", type=int, default=60, help="bench: interleaved rounds")
-    p.add_argument("--bench-steps", type=int, default=100, help="bench: steps per round")
+    p.add_argument("--rounds", type=positive_int, default=60, help="bench: interleaved rounds")
+    p.add_argument("--bench-steps", type=positive_int, default=100,
+                   help="bench: steps per round")
     p.add_argument("--smoke", action="store_true",
                    help="seconds: one seed, a few steps, short episodes; then report and bench")
     return p
