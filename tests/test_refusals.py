@@ -136,8 +136,8 @@ def test_a_plug_in_s_design_and_parameters_of_the_wrong_type_are_refused_by_name
     'variant'" inside the batch; strings from its parameters' to_array with "could not convert
     string to float"."""
     m = mass_spring_damper
-    spec = PlantSpec("msd_no_design", m.SPEC.orders, 1, m.rhs, m.unknown_f, m.MassSpringDamperParams,
-                     default_observer=lambda **kw: None)
+    spec = PlantSpec("msd_no_design", m.SPEC.orders, 1, m.rhs, m.unknown_f,
+                     m.MassSpringDamperParams, default_observer=lambda **kw: None)
     with pytest.raises(ValueError, match="^plant 'msd_no_design': default_observer must "
                                          "return an ObserverConfig, got None"):
         gym.make("AFO-Plant-v0", plant=spec)
