@@ -335,7 +335,8 @@ class Front:
         """``value`` as a finite (n, width) C float64 array (width None: at least one column) of
         real numbers; else ValueError naming ``name``."""
         out = np.ascontiguousarray(real_array(f"{name}'s result", value))
-        if out.ndim != 2 or out.shape[0] != n or out.shape[1] != (width or max(out.shape[1], 1)):
+        if (out.ndim != 2 or out.shape[0] != n
+                or (out.shape[1] != width if width is not None else out.shape[1] < 1)):
             want = f"({n}, {width})" if width is not None else f"({n}, p) with p >= 1"
             raise ValueError(f"{name} must return an array of shape {want}, got {out.shape}")
         if not np.isfinite(out).all():
