@@ -348,7 +348,7 @@ def test_rejected_action_leaves_a_noisy_single_env_unchanged():
 
 @pytest.mark.parametrize("env_id, kw, match", [
     (HC, {"k": 1e7}, "MAX_SUBSTEPS"), (HC, {"k": 1e9}, "MAX_SUBSTEPS"),
-    (HC, {"control_period": 1e-9}, "MAX_TABLE_POINTS"),
+    (HC, {"control_period": 1e-6}, "MAX_TABLE_POINTS"),  # the shortest period allowed
     (HC, {"dt": 1e-8}, "MAX_SUBSTEPS"),
 ])
 def test_huge_step_counts_and_tables_are_refused_before_allocating(env_id, kw, match):
