@@ -54,6 +54,11 @@ def check_number(name: str, value: Any, lo: float | None = None, hi: float | Non
     return v
 
 
+def is_sequence(value: Any) -> bool:
+    """Whether ``value`` is a list, a tuple or an array of at least one dimension."""
+    return isinstance(value, (tuple, list)) or (isinstance(value, np.ndarray) and value.ndim > 0)
+
+
 def real_array(name: str, value: Any) -> np.ndarray:
     """``value`` as a float64 array of real numbers (bool, int or float; not complex, str,
     object or ragged); else ValueError naming ``name``."""

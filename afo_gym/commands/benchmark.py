@@ -116,6 +116,15 @@ def _policy(model_dir: str) -> Any:
     return _POLICIES[model_dir]
 
 
+def _checked_policy(model_dir: str) -> Any:
+    """:func:`_policy`, refused (ValueError) if it was trained on another env."""
+    policy = _policy(model_dir)
+    env_id = policy.settings.get("env", ENV_ID)
+    if env_id != ENV_ID:
+        raise ValueError(f"{model_dir} was trained on {env_id}, not {ENV_ID}")
+    return policy
+
+
 def _entries(job: Job) -> list[Entry]:
     default = job.observer == DEFAULT_OBSERVER
     entries = [Entry("passive", "none", passive, {}),
@@ -123,9 +132,7 @@ def _entries(job: Job) -> list[Entry]:
     if default:
         entries.append(Entry("backstepping-true", "true", backstepping, {}))
     for model_dir in job.models:
-        policy = _policy(model_dir)
-        if policy.settings.get("env", ENV_ID) != ENV_ID:
-            raise ValueError(f"{model_dir} was trained on {policy.settings['env']}, not {ENV_ID}")
+        policy = _checked_policy(model_dir)
         env_kwargs = policy.settings.get("env_kwargs", {})
         kw = {k: env_kwargs[k] for k in MODEL_KEYS if k in env_kwargs}
         name = f"sb3-{Path(model_dir).name}"
@@ -538,13 +545,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         gym.make(ENV_ID, **args.env_kwargs).close()
     except (gym.error.Error, TypeError, ValueError) as e:
         p.error(f"--env-kwargs {json.dumps(args.env_kwargs)}: {e}")
-    for model_dir in args.models:  # loaded here once: a bad folder fails before --out is made
+    for model_dir in args.models:  # loaded (once per process): a bad one fails before --out
         try:
-            env_id = _policy(str(Path(model_dir))).settings.get("env", ENV_ID)
+            _checked_policy(str(Path(model_dir)))
         except (OSError, ValueError) as e:
             p.error(f"--models {model_dir}: {e}")
-        if env_id != ENV_ID:
-            p.error(f"--models {model_dir}: trained on {env_id}, not {ENV_ID}")
     if DEFAULT_OBSERVER not in args.observers:  # the true-state reference runs with it
         args.observers = [DEFAULT_OBSERVER, *args.observers]
     return args

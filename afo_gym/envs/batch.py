@@ -52,7 +52,14 @@ from numba import njit, prange
 from numba.extending import overload
 
 from afo_gym import plugins
-from afo_gym._checks import all_finite, check_choice, check_int, check_keywords, check_number
+from afo_gym._checks import (
+    all_finite,
+    check_choice,
+    check_int,
+    check_keywords,
+    check_number,
+    is_sequence,
+)
 from afo_gym.bundle import bundle
 from afo_gym.control import Controller
 from afo_gym.integrators import METHODS
@@ -241,9 +248,7 @@ SCALE_RANGE = (0.1, 10.0)
 def scale_range(name: str, value: Any) -> tuple[float, float]:
     """A plant-mismatch factor given as a number or a (lo, hi) range in [0.1, 10],
     validated."""
-    sequence = isinstance(value, (tuple, list)) or (isinstance(value, np.ndarray)
-                                                    and value.ndim > 0)
-    pair = tuple(value) if sequence else (value, value)
+    pair = tuple(value) if is_sequence(value) else (value, value)
     if len(pair) != 2:
         raise ValueError(f"{name} must be a number or (lo, hi), got {value!r}")
     lo, hi = (check_number(name, v, SCALE_RANGE[0], SCALE_RANGE[1], strict=False)

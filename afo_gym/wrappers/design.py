@@ -22,7 +22,13 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from afo_gym._checks import UnexpectedKeywordError, check_keywords, check_number, real_array
+from afo_gym._checks import (
+    UnexpectedKeywordError,
+    check_keywords,
+    check_number,
+    is_sequence,
+    real_array,
+)
 from afo_gym.envs.batch import MAX_BATCH_BYTES, MIN_CONTROL_PERIOD, observer_bytes
 from afo_gym.fuzzy import FuzzyGrid, TriangularPartition
 from afo_gym.integrators import METHODS
@@ -111,16 +117,11 @@ def _orders(value: Any, p: int) -> tuple[int, ...]:
     return orders
 
 
-def _is_sequence(value: Any) -> bool:
-    """Whether ``value`` is a list, a tuple or an array of at least one dimension."""
-    return isinstance(value, (tuple, list)) or (isinstance(value, np.ndarray) and value.ndim > 0)
-
-
 def _universe(name: str, value: Any) -> tuple[float, float] | None:
     """A fuzzy input's universe: None, or (lo, hi) finite (lo < hi: checked by the partition)."""
     if value is None:
         return None
-    if not _is_sequence(value) or len(value) != 2:
+    if not is_sequence(value) or len(value) != 2:
         raise ValueError(f"universes: {name} needs a (lo, hi) pair or None, got {value!r}")
     return check_number("universes", value[0]), check_number("universes", value[1])
 
@@ -270,7 +271,7 @@ class Front:
         defaults += [(float(lo), float(hi)) for lo, hi in zip(act_space.low, act_space.high,
                                                               strict=True)]
         given = (None,) * len(eta) if s.universes is None else s.universes
-        if not _is_sequence(given) or len(given) != len(eta):
+        if not is_sequence(given) or len(given) != len(eta):
             raise ValueError(f"universes must give {len(eta)} (lo, hi) pairs or None, one per "
                              f"fuzzy input {[names[e] for e in eta]}, got {s.universes!r}")
         sizes = _per_item("memberships", s.memberships, len(eta), int)
